@@ -367,6 +367,23 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
     p.add_argument("--verify", action="store_true", help="verify the Pareto set in simulation")
+    p.add_argument(
+        "--devices",
+        type=_positive_int,
+        metavar="N",
+        help="spread the population over the first N devices (default: all that the "
+        "population divides evenly over)",
+    )
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one process of a multi-host run: jax.distributed.initialize() with the three "
+        "options below, else $JAX_COORDINATOR_ADDRESS, $JAX_NUM_PROCESSES, $JAX_PROCESS_ID, else "
+        "the cluster's own variables (SLURM, Open MPI); process 0 writes the results",
+    )
+    p.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address")
+    p.add_argument("--num-processes", type=_positive_int, metavar="N", help="processes in all")
+    p.add_argument("--process-id", type=_nonneg_int, metavar="I", help="this process, 0..N-1")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or tables")
     p.add_argument("--stop-after-gens", type=_positive_int, metavar="G", help=argparse.SUPPRESS)
@@ -427,6 +444,87 @@ def setup_jax(x64: bool) -> str | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return str(path)
+
+
+DISTRIBUTED_ENV = ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID")
+
+
+def init_distributed(args: argparse.Namespace) -> None:
+    """``jax.distributed.initialize`` for --distributed (flags, else environment, else the
+    cluster's auto-detection); a bad or missing setting is a UsageError."""
+    given = [args.coordinator, args.num_processes, args.process_id]
+    if not args.distributed:
+        if any(v is not None for v in given):
+            raise UsageError("--coordinator, --num-processes and --process-id need --distributed")
+        return
+    import jax
+
+    env = [os.environ.get(k) for k in DISTRIBUTED_ENV]
+    values = [g if g is not None else e for g, e in zip(given, env, strict=True)]
+    kwargs: dict[str, Any] = {}
+    if any(v is not None for v in values):
+        if any(v is None for v in values):
+            raise UsageError(
+                "--distributed needs all of --coordinator, --num-processes and --process-id "
+                f"(or ${', $'.join(DISTRIBUTED_ENV)}), or none of them on a SLURM/MPI cluster"
+            )
+        try:
+            n, i = int(values[1]), int(values[2])
+        except ValueError:
+            raise UsageError(f"bad process count or id: {values[1]!r}, {values[2]!r}") from None
+        if not 0 <= i < n:
+            raise UsageError(f"the process id must be in 0..{n - 1}, got {i}")
+        kwargs = dict(coordinator_address=str(values[0]), num_processes=n, process_id=i)
+    try:
+        jax.distributed.initialize(**kwargs)
+    except (RuntimeError, ValueError) as e:
+        raise UsageError(f"--distributed: {e}") from None
+
+
+def choose_devices(requested: int | None, pop_size: int) -> tuple[list, str | None]:
+    """The devices to spread the population over, and a note when not all are used.
+
+    Without --devices: all devices (every process's, in a distributed run) if the population
+    divides evenly over them, else the largest count that it divides over (one host only).
+    """
+    import jax
+
+    from naogait_jax import sharding as shd
+
+    avail = jax.devices()
+    where = f"{len(avail)} {avail[0].platform.upper()} device(s)"
+    if requested is not None:
+        if requested > len(avail):
+            raise UsageError(f"--devices {requested}: there are {where}")
+        try:
+            shd.check_divisible(pop_size, requested)
+        except ValueError as e:
+            raise UsageError(f"--devices {requested}: {e}") from None
+        if jax.process_count() > 1 and requested != len(avail):
+            raise UsageError(f"a distributed run uses every device: --devices {len(avail)}")
+        return list(avail[:requested]), None
+    if jax.process_count() > 1:
+        try:
+            shd.check_divisible(pop_size, len(avail))
+        except ValueError as e:
+            raise UsageError(f"distributed run over {where}: {e}") from None
+        return list(avail), None
+    n = max(k for k in range(1, len(avail) + 1) if pop_size % k == 0)
+    note = None
+    if n < len(avail):
+        note = f"using {n} of {where}: the population of {pop_size} divides evenly over {n}"
+    return list(avail[:n]), note
+
+
+def place_state(state, devices: list | None):
+    """An NSGA2State (e.g. a loaded checkpoint) with its population sharded over ``devices``."""
+    from naogait_jax import sharding as shd
+
+    if devices is None or len(devices) < 2:
+        return state
+    rows = ("X", "F", "violation", "rank", "crowding")
+    placed = shd.shard_population({k: getattr(state, k) for k in rows}, devices)
+    return state._replace(**placed)
 
 
 # ----------------------------------------------------------------------------- the problem
@@ -558,6 +656,7 @@ class RunRecord:
     refine_history: dict[str, list] = dataclasses.field(default_factory=dict)
     extra_evals: int = 0  # refinement evaluations (forward + gradient) so far
     elapsed: float = 0.0  # wall time of earlier sessions [s]
+    n_devices: int = 1  # devices the population was spread over in this session
     refined: bool = False  # nsga2+refine: the final refinement is done (state is refined)
     chunk: int = 1
     es_result: Any = None
@@ -605,10 +704,11 @@ def _history_arrays(hist: dict[str, list]) -> dict[str, np.ndarray]:
 
 def save_checkpoint(out: Path, settings: RunSettings, rec: RunRecord) -> None:
     from naogait_jax import io
+    from naogait_jax.sharding import to_host
 
     arrays: dict[str, np.ndarray] = {}
-    for name in rec.state._fields:
-        arrays[f"state_{name}"] = np.asarray(getattr(rec.state, name))
+    for name, value in zip(rec.state._fields, to_host(tuple(rec.state)), strict=True):
+        arrays[f"state_{name}"] = value
     arrays["ref_point"] = np.asarray(rec.ref_point, np.float64)
     for k, v in _history_arrays(rec.history).items():
         arrays[f"hist_{k}"] = v
@@ -726,12 +826,15 @@ class _Progress:
             self.bar.close()
 
 
-def _init_record(settings: RunSettings, fn, lower, upper, k_init, t0: float) -> RunRecord:
+def _init_record(
+    settings: RunSettings, fn, lower, upper, k_init, t0: float, devices=None
+) -> RunRecord:
     from naogait_jax.hypervolume import default_ref_point, hypervolume_host
     from naogait_jax.nsga2 import nsga2_init
+    from naogait_jax.sharding import to_host
 
-    state = nsga2_init(k_init, fn, lower, upper, settings.pop_size, settings.nsga2)
-    F, v = np.asarray(state.F), np.asarray(state.violation)
+    state = nsga2_init(k_init, fn, lower, upper, settings.pop_size, settings.nsga2, devices)
+    F, v = to_host((state.F, state.violation))
     ref = (
         np.asarray(settings.ref_point, np.float64)
         if settings.ref_point is not None
@@ -755,13 +858,12 @@ def _init_record(settings: RunSettings, fn, lower, upper, k_init, t0: float) -> 
 
 def _record_refinement(rec: RunRecord, before, metrics) -> None:
     from naogait_jax.hypervolume import hypervolume_host
+    from naogait_jax.sharding import to_host
 
     after = rec.state
     m = {k: int(v) if k != "mean_improvement" else float(v) for k, v in metrics.items()}
     rec.extra_evals += m["fn_evals"] + m["grad_evals"]
-    hv = lambda s: hypervolume_host(
-        np.asarray(s.F), rec.ref_point, violation=np.asarray(s.violation)
-    )
+    hv = lambda s: hypervolume_host(to_host(s.F), rec.ref_point, violation=to_host(s.violation))
     _append(
         rec.refine_history,
         generation=int(after.generation),
@@ -818,11 +920,13 @@ def run_ga(
     quiet: bool,
     stop_after: int | None,
     precompile: bool = False,
+    devices: list | None = None,
 ) -> RunRecord:
     """NSGA-II (and its refinement variants) in checkpointed chunks; returns the record.
 
     precompile: compile the chunk program and the results' report program in background
     threads while the initial population compiles (needs the persistent cache).
+    devices: spread the population over these devices (None or one: not sharded).
     Raises KeyboardInterrupt with ``rec`` attached (``exc.record``) so the caller can write the
     last finished chunk's results.
     """
@@ -830,6 +934,10 @@ def run_ga(
 
     from naogait_jax.nsga2 import finalize_history, nsga2_run
     from naogait_jax.params import bounds_arrays
+    from naogait_jax.sharding import to_host
+
+    if devices is not None and len(devices) < 2:
+        devices = None
 
     fn, fn_one = gait_problem(settings.gait)
     lower, upper = bounds_arrays(jax.numpy.result_type(float))
@@ -850,7 +958,7 @@ def run_ga(
                 from naogait_jax import io
 
                 io.precompile_report(settings.gait)
-                if G > 0:
+                if G > 0 and devices is None:
                     pre = _precompile_run(settings, fn, lower, upper, k_run, min(chunk, G))
             if not quiet:
                 print(
@@ -859,10 +967,13 @@ def run_ga(
                     flush=True,
                 )
             with _timed("init_s"):
-                rec = _init_record(settings, fn, lower, upper, k_init, t0)
+                rec = _init_record(settings, fn, lower, upper, k_init, t0, devices)
             rec.chunk = chunk
             rec.elapsed = elapsed()
             save_checkpoint(out, settings, rec)
+        else:
+            rec.state = place_state(rec.state, devices)
+        rec.n_devices = 1 if devices is None else len(devices)
         if settings.algo != "hybrid" and (G - rec.generation) % rec.chunk:
             rec.chunk = _choose_chunk(G - rec.generation, rec.chunk)  # --gens was extended
         if rec.generation < G:
@@ -897,7 +1008,7 @@ def run_ga(
                 t_end = time.perf_counter()
                 TIMINGS["generations_s"] = TIMINGS.get("generations_s", 0.0) + t_end - t_chunk
                 rec.state = state
-                vmin = float(np.min(np.asarray(state.violation)))  # known at chunk ends only
+                vmin = float(np.min(to_host(state.violation)))  # known at chunk ends only
                 for i in range(n):
                     _append(
                         rec.history,
@@ -951,6 +1062,8 @@ def run_ga(
                 rec.elapsed = elapsed()
                 save_checkpoint(out, settings, rec)
         rec.status = "complete"
+        if jax.process_count() > 1:  # the report reads the population on the host
+            rec.state = type(rec.state)(*to_host(tuple(rec.state)))
         return rec
     except KeyboardInterrupt as e:
         if rec is not None:
@@ -1244,8 +1357,15 @@ def _prepare_out(args: argparse.Namespace) -> tuple[Path, RunSettings]:
                 f"{str(out)!r} already holds a run; use --resume to continue it, "
                 "--force to overwrite it, or another --out"
             )
-        _remove_results(out)
+        if _is_main_process():
+            _remove_results(out)
     return out, settings
+
+
+def _is_main_process() -> bool:
+    import jax
+
+    return jax.process_index() == 0
 
 
 def _remove_results(out: Path) -> None:
@@ -1292,6 +1412,7 @@ def _write_run_info(out: Path, settings: RunSettings, rec: RunRecord, argv, cach
         "command": [PROG, *argv],
         "jax_version": jax.__version__,
         "device": str(jax.devices()[0].device_kind),
+        "devices": rec.n_devices,
         "compilation_cache": cache,
         "timings_s": {k: round(v, 3) for k, v in TIMINGS.items()},
         "written_at": _dt.datetime.now().isoformat(timespec="seconds"),
@@ -1314,6 +1435,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from naogait_jax import io
 
     TIMINGS.clear()
+    init_distributed(args)  # before anything touches a device
     out, settings = _prepare_out(args)
     if args.verify:
         _check_verify_available()
@@ -1322,6 +1444,20 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     except OSError as e:
         raise UsageError(str(e)) from None
     cache = setup_jax(settings.x64)
+    devices, note = choose_devices(args.devices, settings.pop_size)
+    source = out  # where --resume reads the checkpoint
+    if args.distributed:
+        import jax
+
+        if jax.process_index() != 0:
+            # Every process runs the same program; process 0 alone writes the results folder.
+            import tempfile
+
+            out = Path(tempfile.mkdtemp(prefix=f"naogait_process{jax.process_index()}_"))
+            args.quiet = True
+            args.verify = False
+    if note and not args.quiet:
+        print(f"[{PROG}] {note}", file=sys.stderr)
     io.atomic_write_json(out / io.CONFIG_FILE, settings.to_dict())
     if not args.quiet:
         print(json.dumps(io.to_jsonable(settings.to_dict()), indent=2))
@@ -1330,11 +1466,17 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     rec: RunRecord | None = None
     try:
         if settings.algo in GA_ALGORITHMS:
-            rec = load_checkpoint(out, settings) if args.resume else None
+            rec = load_checkpoint(source, settings) if args.resume else None
             if args.resume and rec is not None and not args.quiet:
                 print(f"[{PROG}] resuming {out} at generation {rec.generation}", file=sys.stderr)
             rec = run_ga(
-                settings, out, rec, args.quiet, args.stop_after_gens, precompile=cache is not None
+                settings,
+                out,
+                rec,
+                args.quiet,
+                args.stop_after_gens,
+                precompile=cache is not None,
+                devices=devices,
             )
         else:
             rec = run_es_baseline(settings, args.quiet)

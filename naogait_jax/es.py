@@ -26,7 +26,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
-from evosax import algorithms as ea
 
 from naogait_jax.refine import better, normalisation_bounds, penalty_term
 
@@ -86,6 +85,10 @@ class ESResult(NamedTuple):
 
 def _make_strategy(algorithm: str, pop_size: int, d: int, std_init: float, generations: int):
     """Build an evosax strategy and its params for the search in ``[0, 1]^d``."""
+    # Imported here: evosax computes with JAX at import time, which would start the backend
+    # before a multi-host run's jax.distributed.initialize.
+    from evosax import algorithms as ea
+
     solution = jnp.zeros((d,))
     # Mutation / perturbation scales without their own adaptation decay geometrically from
     # std_init to std_init / 100 over the run, so the baselines can converge to a point.

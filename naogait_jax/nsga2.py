@@ -61,6 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from naogait_jax import nsga2_ops as ops
+from naogait_jax import sharding as shd
 from naogait_jax.hypervolume import (
     default_ref_point,
     hypervolume_history_host,
@@ -287,24 +288,37 @@ def _hv_mode(config: NSGA2Config, m: int, pop_size: int, have_ref: bool) -> str:
 # ----------------------------------------------------------------------------- algorithm
 
 
-def _evaluate(fn: BatchFn, X: jax.Array) -> tuple[jax.Array, jax.Array]:
-    F, v = fn(X)
+def _evaluate(fn: BatchFn, X: jax.Array, sharding=None) -> tuple[jax.Array, jax.Array]:
+    # Barriers around fn keep XLA from fusing it with the variation before or the sort after:
+    # fused, fn's reductions would be vectorised differently in each program, and a sharded
+    # run would not round as a one-device run does.
+    X = jax.lax.optimization_barrier(X)
+    if sharding is None:
+        F, v = fn(X)
+    else:
+        # Each device scores its own rows; a batch that does not divide is padded with copies
+        # of its first row, which are cut off again here and never reach selection.
+        Xp, n = shd.pad_rows(X, shd.n_shards(sharding))
+        F, v = shd.map_rows(fn, sharding)(shd.constrain(Xp, sharding))
+        F, v = F[:n], v[:n]
     F = jnp.asarray(F).astype(X.dtype)
     v = jnp.asarray(v).astype(X.dtype)
+    F, v = jax.lax.optimization_barrier((F, v))
     return F, ops.sanitize_violation(F, v)
 
 
-def _init_impl(key, fn, lower, upper, pop_size, sort_unroll, sort_rows_per_pass):
+def _init_impl(key, fn, lower, upper, pop_size, sort_unroll, sort_rows_per_pass, sharding=None):
     dt = _float_dtype()
     lower, upper = jnp.asarray(lower, dt), jnp.asarray(upper, dt)
     X = jax.random.uniform(key, (pop_size, lower.shape[0]), dt, lower, upper)
-    F, v = _evaluate(fn, X)
+    F, v = _evaluate(fn, X, sharding)
     rank = ops.non_dominated_rank(F, v, unroll=sort_unroll, rows_per_pass=sort_rows_per_pass)
     crowd = ops.crowding_distance(F, rank)
-    return NSGA2State(X, F, v, rank, crowd, jnp.int32(0), jnp.int32(pop_size))
+    state = NSGA2State(X, F, v, rank, crowd, jnp.int32(0), jnp.int32(pop_size))
+    return shd.constrain(state, sharding)
 
 
-def _step_impl(key, state, fn, lower, upper, config, ref_point):
+def _step_impl(key, state, fn, lower, upper, config, ref_point, sharding=None):
     N, d = state.X.shape
     m = state.F.shape[1]
     dt = state.X.dtype
@@ -332,7 +346,7 @@ def _step_impl(key, state, fn, lower, upper, config, ref_point):
     children = ops.polynomial_mutation(
         k_mut, children, lower, upper, eta=config.eta_mutation, prob_var=pm
     )
-    Fc, vc = _evaluate(fn, children)
+    Fc, vc = _evaluate(fn, children, sharding)
 
     # (mu + lambda) survival of N + lam back to N.
     X = jnp.concatenate([state.X, children])
@@ -365,21 +379,24 @@ def _step_impl(key, state, fn, lower, upper, config, ref_point):
     elif mode == "host":
         metrics["front_F"] = new.F
         metrics["front_mask"] = feasible & (new.rank == 0)
-    return new, metrics
+    # Sharded: the population stays spread over the devices for the next generation, and the
+    # small metrics are gathered everywhere (any host can read them).
+    return shd.constrain(new, sharding), shd.replicate(metrics, sharding)
 
 
 # Only the sort settings of the config matter for the initial population: configs differing in
 # anything else share one compiled init.
 _init_jit = jax.jit(
-    _init_impl, static_argnames=("fn", "pop_size", "sort_unroll", "sort_rows_per_pass")
+    _init_impl,
+    static_argnames=("fn", "pop_size", "sort_unroll", "sort_rows_per_pass", "sharding"),
 )
-_step_jit = jax.jit(_step_impl, static_argnames=("fn", "config"))
+_step_jit = jax.jit(_step_impl, static_argnames=("fn", "config", "sharding"))
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "config", "generations"))
-def _run_jit(state, key, fn, lower, upper, config, generations, ref_point):
+@functools.partial(jax.jit, static_argnames=("fn", "config", "generations", "sharding"))
+def _run_jit(state, key, fn, lower, upper, config, generations, ref_point, sharding=None):
     def body(s, _):
-        return _step_impl(key, s, fn, lower, upper, config, ref_point)
+        return _step_impl(key, s, fn, lower, upper, config, ref_point, sharding)
 
     return jax.lax.scan(body, state, None, length=generations)
 
@@ -391,22 +408,47 @@ def nsga2_init(
     upper: jax.Array,
     pop_size: int,
     config: NSGA2Config = NSGA2Config(),
+    devices: shd.DevicesLike = None,
 ) -> NSGA2State:
     """Uniform random initial population in ``[lower, upper]``, evaluated, ranked and crowded.
 
     Args:
       key: PRNG key. fn: batch function. lower, upper: (d,) finite bounds, lower < upper.
       pop_size: N >= 4. config: static settings.
+      devices: None (one device) or the devices to spread the population over (a count, a list,
+        a Mesh; see :mod:`naogait_jax.sharding`); ``pop_size`` must divide by their number.
     Returns:
-      :class:`NSGA2State` with ``generation = 0`` and ``n_evals = pop_size``.
+      :class:`NSGA2State` with ``generation = 0`` and ``n_evals = pop_size`` (sharded along the
+      population axis when ``devices`` names more than one device).
     Raises:
-      ValueError: on bad bounds, pop size, config or ``fn`` output shapes.
+      ValueError: on bad bounds, pop size, config, devices or ``fn`` output shapes.
     """
     pop_size = _check_pop_size(pop_size)
     _check_config(config)
     d = _check_bounds(lower, upper)
     _check_fn(fn, pop_size, d, config)
-    return _init_jit(key, fn, lower, upper, pop_size, config.sort_unroll, config.sort_rows_per_pass)
+    sharding = _sharding_for(devices, pop_size)
+    return _init_jit(
+        key,
+        fn,
+        lower,
+        upper,
+        pop_size,
+        config.sort_unroll,
+        config.sort_rows_per_pass,
+        sharding,
+    )
+
+
+def _sharding_for(devices: shd.DevicesLike, pop_size: int):
+    """The population sharding for ``devices`` (None for one device); checks divisibility."""
+    if devices is None:
+        return None
+    sharding = shd.population_sharding(devices)
+    if shd.n_shards(sharding) == 1:
+        return None
+    shd.check_divisible(pop_size, shd.n_shards(sharding))
+    return sharding
 
 
 def nsga2_step(
@@ -432,7 +474,8 @@ def nsga2_step(
     if state.X.shape[1] != d:
         raise ValueError(f"state has d = {state.X.shape[1]} variables, bounds have {d}")
     _check_fn(fn, state.X.shape[0], d, config)
-    return _step_jit(key, state, fn, lower, upper, config, ref_point)
+    sharding = shd.sharding_of(state.X)
+    return _step_jit(key, state, fn, lower, upper, config, ref_point, sharding)
 
 
 def nsga2_run(
@@ -449,6 +492,9 @@ def nsga2_run(
 
     Chunks compose bitwise: ``run(run(s, k, ..., 25), k, ..., 75)`` equals ``run(s, k, ..., 100)``
     (same ``key`` for every chunk). Compiled once per (fn, config, generations, shapes, dtypes).
+    A state sharded over several devices (from ``nsga2_init(..., devices=...)`` or
+    :func:`naogait_jax.sharding.shard_population`) stays sharded through every generation: each
+    device scores its share of the children, and the sort sees the whole population.
 
     Returns:
       ``(state, metrics)`` with every metric of :func:`nsga2_step` stacked along a leading
@@ -478,6 +524,7 @@ def nsga2_run(
         config,
         generations,
         ref_point,
+        shd.sharding_of(state.X),
     )
 
 
@@ -489,6 +536,7 @@ def finalize_history(
     Host-backend fronts (``front_F``, ``front_mask``) are turned into exact hypervolumes with
     moocore and dropped; without a reference point the hypervolume is NaN.
     """
+    metrics = shd.to_host(metrics)
     out = {k: np.asarray(v) for k, v in metrics.items() if k not in ("front_F", "front_mask")}
     G = out["n_evals"].shape[0]
     if "front_F" in metrics:
@@ -512,6 +560,7 @@ def nsga2(
     ref_point: jax.Array | None = None,
     callback: Callable[[NSGA2State, dict[str, np.ndarray]], bool | None] | None = None,
     callback_every: int = 10,
+    devices: shd.DevicesLike = None,
 ) -> NSGA2Result:
     """Run NSGA-II for ``generations`` generations.
 
@@ -526,6 +575,10 @@ def nsga2(
       callback: called on the host as ``callback(state, history_chunk)`` after every
         ``callback_every`` generations; returning True stops the run early. Chunking does not
         change the results (see :func:`nsga2_run`).
+      devices: None (one device), or the devices to spread the population over (a count, a
+        list of devices, a Mesh: :mod:`naogait_jax.sharding`); ``pop_size`` must divide by
+        their number. The numbers equal a one-device run's up to the rounding of ``fn`` on a
+        different batch size; the final population comes back sharded.
     Returns:
       :class:`NSGA2Result`.
     Raises:
@@ -545,9 +598,10 @@ def nsga2(
         raise ValueError(f"callback_every must be an int >= 1, got {callback_every!r}")
 
     k_init, k_run = jax.random.split(key)
-    state = nsga2_init(k_init, fn, lower, upper, pop_size, config)
+    state = nsga2_init(k_init, fn, lower, upper, pop_size, config, devices)
     if ref_point is None:
-        ref_np = default_ref_point(np.asarray(state.F), np.asarray(state.violation))
+        F0, v0 = shd.to_host((state.F, state.violation))
+        ref_np = default_ref_point(F0, v0)
 
     chunk = generations if callback is None else min(callback_every, max(generations, 1))
     pieces: list[dict[str, np.ndarray]] = []
@@ -564,7 +618,7 @@ def nsga2(
     history = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
 
     mask = (state.violation <= 0) & (state.rank == 0)
-    mask_np = np.asarray(mask)
+    X_np, F_np, mask_np = shd.to_host((state.X, state.F, mask))
     return NSGA2Result(
         X=state.X,
         F=state.F,
@@ -572,8 +626,8 @@ def nsga2(
         rank=state.rank,
         crowding=state.crowding,
         pareto_mask=mask,
-        pareto_X=np.asarray(state.X)[mask_np],
-        pareto_F=np.asarray(state.F)[mask_np],
+        pareto_X=X_np[mask_np],
+        pareto_F=F_np[mask_np],
         history=history,
         state=state,
         ref_point=ref_np,

@@ -31,12 +31,15 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 #: Rank given to rows that non-dominated sorting did not need to rank (worse than every front).
 UNRANKED = int(jnp.iinfo(jnp.int32).max)
 
-_SHIFTS = jnp.arange(32, dtype=jnp.uint32)
+# numpy, not jnp: importing the package must not start a JAX backend (jax.distributed needs
+# to come first).
+_SHIFTS = np.arange(32, dtype=np.uint32)
 
 
 def sanitize_violation(F: jax.Array, violation: jax.Array) -> jax.Array:

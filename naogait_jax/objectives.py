@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from naogait_jax import robot
+from naogait_jax import sharding as shd
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams, bounds_arrays
 from naogait_jax.plan import GaitPlan, _plan
 
@@ -111,8 +112,8 @@ def evaluate_one(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Eva
 CPU_CHUNK = 64  # gaits per vectorised chunk on the CPU: keeps a chunk's samples in cache
 
 
-@partial(jax.jit, static_argnames=("config",))
-def _evaluate_batch(params: GaitParams, config: GaitConfig) -> Evaluation:
+def _evaluate_local(params: GaitParams, config: GaitConfig) -> Evaluation:
+    """Scores of the (n,) population held on one device (traced; no jit of its own)."""
     one = lambda p: evaluate_one(p, config)
     n = params.T.shape[0]
     if jax.default_backend() == "cpu" and n > 2 * CPU_CHUNK:
@@ -122,16 +123,30 @@ def _evaluate_batch(params: GaitParams, config: GaitConfig) -> Evaluation:
     return jax.vmap(one)(params)
 
 
+_evaluate_batch = jax.jit(_evaluate_local, static_argnames=("config",))
+
+
+@partial(jax.jit, static_argnames=("config", "sharding"))
+def _evaluate_sharded(params: GaitParams, config: GaitConfig, sharding) -> Evaluation:
+    # Each device scores its own rows: no communication, scores stay where the gaits are.
+    return shd.map_rows(lambda p: _evaluate_local(p, config), sharding)(params)
+
+
 def evaluate(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluation:
     """Scores of a population: params fields (N,) -> objectives (N, 3), violation (N,).
 
     Scalar fields are treated as a population of one (the result keeps a leading axis of 1).
     jit-compiled once per population size and config; differentiable in the parameters.
+    A population sharded over several devices (:func:`naogait_jax.sharding.shard_population`)
+    is scored where it lies, each device its own rows, and the scores come back sharded alike.
     """
+    sharding = shd.sharding_of(params)
     p = GaitParams(*(jnp.atleast_1d(jnp.asarray(v, dtype=jnp.result_type(float))) for v in params))
     shapes = {v.shape for v in p}
     if len(shapes) != 1 or len(next(iter(shapes))) != 1:
         raise ValueError(f"evaluate: all GaitParams fields need the same (N,) shape, got {shapes}")
+    if sharding is not None and shd.sharding_of(p) is not None:
+        return _evaluate_sharded(p, config, sharding)
     return _evaluate_batch(p, config)
 
 

@@ -52,6 +52,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from naogait_jax import sharding as shd
+
 FnOne = Callable[[jax.Array], tuple[jax.Array, jax.Array]]
 
 
@@ -174,6 +176,7 @@ class _Carry(NamedTuple):
         "rho",
         "temperature",
         "feasibility_tol",
+        "sharding",
     ),
 )
 def _refine(
@@ -193,8 +196,10 @@ def _refine(
     rho: float,
     temperature: float,
     feasibility_tol: float,
+    sharding=None,
 ) -> RefineResult:
     n = X.shape[0]
+    X = shd.constrain(X, sharding)
     lower = jnp.broadcast_to(jnp.asarray(lower, X.dtype), X.shape[-1:])
     upper = jnp.broadcast_to(jnp.asarray(upper, X.dtype), X.shape[-1:])
     width = upper - lower
@@ -257,6 +262,7 @@ def _refine(
             x01=keep(new_x01, carry.x01),
             opt_state=jax.tree.map(keep, new_state, carry.opt_state),
         )
+        carry = shd.constrain(carry, sharding)  # sharded sets stay spread over the devices
         feasible = carry.best_v <= feasibility_tol
         metrics = RefineHistory(
             mean_scalarisation=jnp.mean(carry.best_g),
@@ -284,7 +290,7 @@ def _refine(
     carry = accept(carry, carry.x01, F_last, v_last, g_last)
     # Archive entries that never became finite keep their original (non-finite) values.
     best_v = jnp.where(jnp.isfinite(carry.best_g), carry.best_v, v0)
-    return RefineResult(
+    res = RefineResult(
         X=to_x(carry.best_x01),
         F=carry.best_F,
         violation=best_v,
@@ -295,6 +301,8 @@ def _refine(
         n_fn_evals=jnp.asarray(2 * n, jnp.int32),
         n_grad_evals=jnp.asarray(steps * n, jnp.int32),
     )
+    per_point = ("X", "F", "violation", "scalarisation", "scalarisation_init", "weights")
+    return res._replace(**{k: shd.constrain(getattr(res, k), sharding) for k in per_point})
 
 
 def refine(
@@ -340,7 +348,11 @@ def refine(
 
     Returns:
       :class:`RefineResult`; ``X`` is the best point seen per solution, never worse than the input.
+      A set sharded over several devices (:func:`naogait_jax.sharding.shard_population`) is
+      refined where it lies and comes back sharded alike (only the normalisation bounds and the
+      history's means are reduced over devices).
     """
+    sharding = shd.sharding_of(X)
     X = jnp.asarray(X)
     return _refine(
         fn_one,
@@ -358,4 +370,5 @@ def refine(
         rho=float(rho),
         temperature=float(temperature),
         feasibility_tol=float(feasibility_tol),
+        sharding=sharding,
     )

@@ -33,6 +33,7 @@ import numpy as np
 
 from naogait_jax import model as nm
 from naogait_jax import robot
+from naogait_jax import sharding as shd
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams
 from naogait_jax.plan import plan_at
 from naogait_jax.trajectory import timeline
@@ -499,11 +500,16 @@ def _mjx_rollout(
     linear: bool,
     steady: np.ndarray,
     with_qpos: bool = False,
+    sharding=None,
 ) -> tuple[dict, dict]:
     dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
     fn = _mjx_fn(m, nsub, linear, with_qpos)
-    obs, acc = fn(jnp.asarray(qpos0, dtype), jnp.asarray(ctrl, dtype), jnp.asarray(steady, dtype))
-    to_np = lambda tree: {k: np.asarray(v, float) for k, v in tree.items()}
+    args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady))
+    if sharding is not None:
+        # Each device rolls out its own gaits (the vmapped rollout partitions along the batch).
+        args = shd.shard_population(args, sharding)
+    obs, acc = fn(*args)
+    to_np = lambda tree: {k: np.asarray(v, float) for k, v in shd.to_host(tree).items()}
     return to_np(obs), to_np(acc)
 
 
@@ -645,8 +651,14 @@ def simulate(
       record_qpos: keep the whole MuJoCo qpos of every tick in the trace (for rendering).
 
     Returns:
-      SimMetrics of (N,) arrays, or (SimMetrics, SimTrace) with return_trace.
+      SimMetrics of (N,) arrays, or (SimMetrics, SimTrace) with return_trace (numpy, on the
+      host). Gaits sharded over several devices
+      (:func:`naogait_jax.sharding.shard_population`) are rolled out by MJX on their devices,
+      each device its own gaits; the native backend runs on the host's threads.
     """
+    sharding = shd.sharding_of(params)
+    if sharding is not None:
+        params = GaitParams(*shd.to_host(tuple(params)))
     if backend == "auto":
         backend = default_backend()
     if backend not in ("mjx", "native"):
@@ -668,7 +680,7 @@ def simulate(
     if backend == "native":
         obs, acc = _native_rollout(m, qpos0, ref.q, nsub, linear, ref.steady, nthread, record_qpos)
     else:
-        obs, acc = _mjx_rollout(m, qpos0, ref.q, nsub, linear, ref.steady, record_qpos)
+        obs, acc = _mjx_rollout(m, qpos0, ref.q, nsub, linear, ref.steady, record_qpos, sharding)
     obs0 = _initial_obs(m, qpos0, ref.q[:, 0], record_qpos)
     obs = {k: np.concatenate([obs0[k][:, None], v], axis=1) for k, v in obs.items()}
     metrics, trace = _metrics(ref, obs, acc, lay, config)
