@@ -43,6 +43,7 @@ from naogait_jax.plan import GaitPlan, plan_at, plan_gait, walk_state
 from naogait_jax.polynomials import solve_poly_bvp
 from naogait_jax.refine import refine
 from naogait_jax.robot import JOINTS, LEG_JOINTS
+from naogait_jax.sharding import shard_population
 from naogait_jax.zmp import multibody_zmp, support_signed_distance
 
 __version__ = "0.1.0"
@@ -98,6 +99,7 @@ __all__ = [
     "plan_gait",
     "refine",
     "run_es",
+    "shard_population",
     "simulate",
     "solve_poly_bvp",
     "support_signed_distance",

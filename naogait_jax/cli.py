@@ -627,8 +627,11 @@ def _refine_front(state, problem_one, lower, upper, rs, pop_size: int, nsga2_con
 
     steps = rs.grad_steps if isinstance(rs, HybridSettings) else rs.steps
 
+    from naogait_jax import sharding as shd
+
+    sharding = shd.sharding_of(state.X)
     dt = state.X.dtype
-    return _refine_front_jit()(
+    new, metrics = _refine_front_jit()(
         state,
         lower,
         upper,
@@ -641,6 +644,9 @@ def _refine_front(state, problem_one, lower, upper, rs, pop_size: int, nsga2_con
         eps=float(rs.eps),
         temperature=float(rs.temperature),
     )
+    if sharding is not None:  # XLA may hand a gathered population back: spread it again
+        new = place_state(new, list(sharding.mesh.devices.flat))
+    return new, metrics
 
 
 # ----------------------------------------------------------------------------- run state

@@ -312,6 +312,7 @@ def _init_impl(key, fn, lower, upper, pop_size, sort_unroll, sort_rows_per_pass,
     lower, upper = jnp.asarray(lower, dt), jnp.asarray(upper, dt)
     X = jax.random.uniform(key, (pop_size, lower.shape[0]), dt, lower, upper)
     F, v = _evaluate(fn, X, sharding)
+    X, F, v = shd.replicate((X, F, v), sharding)  # sorted on every device, as in a step
     rank = ops.non_dominated_rank(F, v, unroll=sort_unroll, rows_per_pass=sort_rows_per_pass)
     crowd = ops.crowding_distance(F, rank)
     state = NSGA2State(X, F, v, rank, crowd, jnp.int32(0), jnp.int32(pop_size))
@@ -352,6 +353,10 @@ def _step_impl(key, state, fn, lower, upper, config, ref_point, sharding=None):
     X = jnp.concatenate([state.X, children])
     F = jnp.concatenate([state.F, Fc])
     v = jnp.concatenate([state.violation, vc])
+    # Sharded: the sort compares every row with every other, so every device takes all N + lam
+    # rows ((N + lam)(d + m + 1) numbers, one all-gather) and sorts them itself; left to
+    # partition the sort, XLA moves (N + lam)^2-sized blocks between devices instead.
+    X, F, v = shd.replicate((X, F, v), sharding)
     rank = ops.non_dominated_rank(
         F, v, n_stop=N, unroll=config.sort_unroll, rows_per_pass=config.sort_rows_per_pass
     )
