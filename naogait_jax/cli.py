@@ -446,6 +446,27 @@ def setup_jax(x64: bool) -> str | None:
     return str(path)
 
 
+HOST_DEVICES_FLAG = "--xla_force_host_platform_device_count"
+
+
+def split_host_into_cores() -> None:
+    """One XLA CPU device per core (unless $XLA_FLAGS already sets a count).
+
+    An XLA CPU device computes a population on one core; as several devices, the host's cores
+    each score their share of a sharded population. Only takes effect before JAX starts its
+    CPU backend (the CLI calls it first thing); on a GPU machine it changes nothing that runs.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if HOST_DEVICES_FLAG in flags:
+        return
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cores = os.cpu_count() or 1
+    if cores > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} {HOST_DEVICES_FLAG}={cores}".strip()
+
+
 DISTRIBUTED_ENV = ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID")
 
 
@@ -550,64 +571,24 @@ def gait_problem(config) -> tuple[Any, Any]:
     return fn_batch, fn_one
 
 
-def _refine_front_impl(
-    state,
-    lower,
-    upper,
-    learning_rate,
-    penalty,
-    *,
-    fn_one,
-    config,
-    steps,
-    n_refine,
-    eps,
-    temperature,
-):
-    """Refine the ``n_refine`` best-crowded first-front rows of an NSGA-II state, re-rank.
+def _refine_front_impl(state, lower, upper, learning_rate, penalty, *, fn_one, config, steps,
+                       n_refine, eps, temperature):  # fmt: skip
+    """hybrid.refine_front with the CLI's settings (Adam; the learning rate is traced)."""
+    from naogait_jax.hybrid import refine_front
 
-    The same operation as naogait_jax.hybrid's refinement (which has no public per-step
-    entry point): refined rows are written back, rows padded in to keep shapes static are not.
-    """
-    import jax.numpy as jnp
-
-    from naogait_jax import nsga2_ops as ops
-    from naogait_jax.refine import refine
-
-    dt = state.X.dtype
-    order = ops.survival_order(state.rank, state.crowding)[:n_refine]
-    in_front = state.rank[order] == 0
-    res = refine(
+    return refine_front(
+        state,
         fn_one,
-        state.X[order],
-        lower=lower,
-        upper=upper,
-        steps=steps,
-        learning_rate=learning_rate,
-        penalty=penalty,
+        lower,
+        upper,
+        learning_rate,
+        penalty,
+        config=config,
+        grad_steps=steps,
+        n_refine=n_refine,
         eps=eps,
         temperature=temperature,
     )
-    X_new = jnp.where(in_front[:, None], res.X.astype(dt), state.X[order])
-    F_new = jnp.where(in_front[:, None], res.F.astype(dt), state.F[order])
-    v_new = jnp.where(in_front, res.violation.astype(dt), state.violation[order])
-    X = state.X.at[order].set(X_new)
-    F = state.F.at[order].set(F_new)
-    v = ops.sanitize_violation(F, state.violation.at[order].set(v_new))
-    rank = ops.non_dominated_rank(
-        F, v, unroll=config.sort_unroll, rows_per_pass=config.sort_rows_per_pass
-    )
-    crowd = ops.crowding_distance(F, rank)
-    n_front = jnp.sum(in_front, dtype=jnp.int32)
-    gain = jnp.where(in_front, res.scalarisation_init - res.scalarisation, 0.0)
-    gain = jnp.where(jnp.isfinite(gain), gain, 0.0)
-    metrics = {
-        "n_refined": n_front,
-        "mean_improvement": jnp.sum(gain) / jnp.maximum(n_front, 1),
-        "fn_evals": 2 * n_front,
-        "grad_evals": steps * n_front,
-    }
-    return state._replace(X=X, F=F, violation=v, rank=rank, crowding=crowd), metrics
 
 
 @functools.lru_cache(maxsize=1)
@@ -882,7 +863,7 @@ def _record_refinement(rec: RunRecord, before, metrics) -> None:
     )
 
 
-def _precompile_run(settings: RunSettings, fn, lower, upper, key, chunk: int):
+def _precompile_run(settings: RunSettings, fn, lower, upper, key, chunk: int, devices=None):
     """Start compiling NSGA-II's chunk program in a thread, beside the initial population's
     compile in the main thread (XLA compiles a program on one core). The program lands in the
     persistent cache, where the main thread's first ``nsga2_run`` finds it; so this is only
@@ -897,19 +878,29 @@ def _precompile_run(settings: RunSettings, fn, lower, upper, key, chunk: int):
     run_jit = getattr(nsga2, "_run_jit", None)
     if run_jit is None or not hasattr(nsga2, "NSGA2State"):
         return None
+    from naogait_jax import sharding as shd
+
     dt = jnp.result_type(float)
     N, d = settings.pop_size, int(lower.shape[0])
-    sds = jax.ShapeDtypeStruct
+    sharding = None if devices is None else shd.population_sharding(devices)
+
+    def sds(shape, dtype):
+        if sharding is None:
+            return jax.ShapeDtypeStruct(shape, dtype)
+        spec = shd.P(shd.AXIS, *([None] * (len(shape) - 1))) if shape else shd.P()
+        return jax.ShapeDtypeStruct(shape, dtype, sharding=shd.NamedSharding(sharding.mesh, spec))
+
     i32 = jnp.int32
     state = nsga2.NSGA2State(
         sds((N, d), dt), sds((N, 3), dt), sds((N,), dt), sds((N,), i32), sds((N,), dt),
         sds((), i32), sds((), i32),
     )  # fmt: skip
+    ref = jax.ShapeDtypeStruct((3,), dt)
 
     def work():
         try:
             run_jit.lower(
-                state, key, fn, lower, upper, settings.nsga2, chunk, sds((3,), dt)
+                state, key, fn, lower, upper, settings.nsga2, chunk, ref, sharding
             ).compile()
         except Exception:  # an optimisation only: the first chunk compiles it otherwise
             pass
@@ -964,8 +955,8 @@ def run_ga(
                 from naogait_jax import io
 
                 io.precompile_report(settings.gait)
-                if G > 0 and devices is None:
-                    pre = _precompile_run(settings, fn, lower, upper, k_run, min(chunk, G))
+                if G > 0:
+                    pre = _precompile_run(settings, fn, lower, upper, k_run, min(chunk, G), devices)
             if not quiet:
                 print(
                     f"[{PROG}] compiling the gait evaluation (cached for later runs) ...",
@@ -1563,6 +1554,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     as_program = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
+    split_host_into_cores()
     parser = build_parser(list_baselines=any(a in ("-h", "--help") for a in argv))
     try:
         args = parser.parse_args(argv)

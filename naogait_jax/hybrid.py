@@ -96,24 +96,32 @@ def _hv(F, v, ref_point, use_hv: bool):
     return hypervolume_jax(F, ref_point, v <= 0)
 
 
-def _refine_front(
+def refine_front(
     state: NSGA2State,
     fn_one: OneFn,
     lower,
     upper,
-    ref_point,
     learning_rate,
     penalty,
     *,
     config: NSGA2Config,
     grad_steps: int,
     n_refine: int,
-    optimizer,
-    eps: float,
-    temperature: float,
-    use_hv: bool,
-):
-    """Refine the ``n_refine`` best-crowded first-front rows of ``state``; re-rank."""
+    optimizer=None,
+    eps: float = 1.0,
+    temperature: float = 0.0,
+) -> tuple[NSGA2State, dict[str, jax.Array]]:
+    """Refine the ``n_refine`` best-crowded first-front rows of an NSGA-II state and re-rank.
+
+    The refined rows (:func:`naogait_jax.refine.refine`, ``grad_steps`` steps) are written back
+    in place of the originals; rows padded in to keep shapes static (a front smaller than
+    ``n_refine``) are refined but dropped. Traceable (no jit of its own; shapes are static).
+
+    Returns:
+      ``(state, metrics)``; metrics: ``n_refined ()`` (front members refined),
+      ``mean_improvement ()`` (mean drop of their Tchebycheff value), ``fn_evals ()`` and
+      ``grad_evals ()`` (evaluations spent, counted as in the module doc).
+    """
     dt = state.X.dtype
     order = ops.survival_order(state.rank, state.crowding)[:n_refine]
     in_front = state.rank[order] == 0
@@ -130,7 +138,7 @@ def _refine_front(
         temperature=temperature,
     )
     # Write back front members only; padded rows (front smaller than n_refine) are dropped.
-    X_new = jnp.where(in_front[:, None], res.X, state.X[order])
+    X_new = jnp.where(in_front[:, None], res.X.astype(dt), state.X[order])
     F_new = jnp.where(in_front[:, None], res.F.astype(dt), state.F[order])
     v_new = jnp.where(in_front, res.violation.astype(dt), state.violation[order])
     X = state.X.at[order].set(X_new)
@@ -146,13 +154,25 @@ def _refine_front(
     gain = jnp.where(in_front, res.scalarisation_init - res.scalarisation, 0.0)
     gain = jnp.where(jnp.isfinite(gain), gain, 0.0)
     metrics = {
-        "generation": state.generation,
         "n_refined": n_front,
-        "hypervolume_before": _hv(state.F, state.violation, ref_point, use_hv),
-        "hypervolume_after": _hv(new.F, new.violation, ref_point, use_hv),
         "mean_improvement": jnp.sum(gain) / jnp.maximum(n_front, 1),
         "fn_evals": 2 * n_front,
         "grad_evals": grad_steps * n_front,
+    }
+    return new, metrics
+
+
+def _refine_front(state, fn_one, lower, upper, ref_point, learning_rate, penalty, *, use_hv, **kw):
+    """:func:`refine_front` plus the hypervolume before and after (the hybrid's record)."""
+    new, m = refine_front(state, fn_one, lower, upper, learning_rate, penalty, **kw)
+    metrics = {
+        "generation": state.generation,
+        "n_refined": m["n_refined"],
+        "hypervolume_before": _hv(state.F, state.violation, ref_point, use_hv),
+        "hypervolume_after": _hv(new.F, new.violation, ref_point, use_hv),
+        "mean_improvement": m["mean_improvement"],
+        "fn_evals": m["fn_evals"],
+        "grad_evals": m["grad_evals"],
     }
     return new, metrics
 

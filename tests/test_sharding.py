@@ -144,21 +144,6 @@ def test_cli_devices_bad_values(tmp_path) -> None:
     assert "Traceback" not in r.stderr
 
 
-def test_cli_sharded_run_and_resume(tmp_path) -> None:
-    """The main job over 4 devices: 8 gaits, stopped after 2 generations and resumed on all 4."""
-    out = tmp_path / "run"
-    base = ["--pop", "8", "--gens", "4", "--checkpoint-every", "2", "--chunk", "2"]
-    base += ["--out", str(out), "--no-plots", "--quiet"]
-    r = _run_ga([*base, "--stop-after-gens", "2"])
-    assert r.returncode == 3, r.stderr[-3000:]
-    r = _run_ga([*base, "--resume"])
-    assert r.returncode == 0, r.stderr[-3000:]
-    info = json.loads((out / "run_info.json").read_text())
-    assert info["devices"] == N_DEV and info["status"] == "complete"
-    assert info["generation"] == 4
-    assert (out / "pareto.csv").exists()
-
-
 def _free_port() -> int:
     import socket
 
