@@ -2,10 +2,12 @@
 NumPy reference, side by side in one run, for batch sizes from 1 up to --max-batch.
 
     python benchmarks/bench_evaluate.py                      # CPU: batches 1 .. 4096
-    python benchmarks/bench_evaluate.py --max-batch 65536    # on a GPU
+    python benchmarks/bench_evaluate.py --max-batch 65536    # on a GPU (--threads 9: compile
+                                                             # all sizes at once)
 
 Also counts the work of one gait evaluation (XLA's FLOP and byte estimates of the compiled
-program) and reports the achieved rate. Writes benchmarks/results/evaluate_<platform>.json.
+program) and reports the achieved rates. Writes benchmarks/results/evaluate_<platform>.json
+(after every batch size).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -49,6 +52,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--ref-gaits", type=int, default=20, help="gaits timed for the reference")
     ap.add_argument("--loop-gaits", type=int, default=20, help="gaits timed in the Python loop")
+    ap.add_argument("--threads", type=int, default=1, help="compile the batch sizes concurrently")
     args = ap.parse_args(argv)
     env = print_environment()
     rows = []
@@ -73,9 +77,23 @@ def main(argv=None) -> int:
     print(f"jax, python loop: {1.0 / loop_s:9.1f} gaits/s  ({1e3 * loop_s:.2f} ms/gait)")
 
     sizes = [b for b in (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536) if b <= args.max_batch]
+    record = {
+        "env": env,
+        "config": DEFAULT_CONFIG.to_dict(),
+        "reference_s_per_gait": ref_s,
+        "python_loop_s_per_gait": loop_s,
+        "batches": rows,
+    }
+    xs = {b: jnp.asarray(_population(b)) for b in sizes}
+    if args.threads > 1:  # compile every size at once (compile times overlap, reported each)
+        with ThreadPoolExecutor(max_workers=args.threads) as ex:
+            done = dict(
+                zip(sizes, ex.map(lambda b: aot_compile(_batch_fn, xs[b]), sizes), strict=True)
+            )
+        record["compile_threads"] = args.threads
     for batch in sizes:
-        x = jnp.asarray(_population(batch))
-        compiled, compile_s = aot_compile(_batch_fn, x)
+        x = xs[batch]
+        compiled, compile_s = done[batch] if args.threads > 1 else aot_compile(_batch_fn, x)
         t = measure(lambda i, x=x, c=compiled: c(x), warmup=1, repeat=args.repeat)
         rate = batch / t.median_s
         cost = _cost(compiled)
@@ -87,6 +105,7 @@ def main(argv=None) -> int:
             "flops_per_gait": cost["flops"] / batch,
             "bytes_per_gait": cost["bytes"] / batch,
             "gflops_per_s": cost["flops"] / t.median_s / 1e9,
+            "gbytes_per_s": cost["bytes"] / t.median_s / 1e9,
             "vs_reference": rate * ref_s,
             "vs_python_loop": rate * loop_s,
         }
@@ -94,16 +113,10 @@ def main(argv=None) -> int:
         print(
             f"batch {batch:6d}: {rate:12.1f} gaits/s  x{row['vs_reference']:7.1f} reference"
             f"  x{row['vs_python_loop']:7.1f} loop  {row['gflops_per_s']:7.2f} GFLOP/s"
-            f"  (compile {compile_s:.1f} s)"
+            f"  (compile {compile_s:.1f} s)",
+            flush=True,
         )
-    record = {
-        "env": env,
-        "config": DEFAULT_CONFIG.to_dict(),
-        "reference_s_per_gait": ref_s,
-        "python_loop_s_per_gait": loop_s,
-        "batches": rows,
-    }
-    path = write_record(f"evaluate_{env['platform']}", record)
+        path = write_record(f"evaluate_{env['platform']}", record)  # a crash keeps the rest
     print(f"wrote {path}")
     return 0
 
