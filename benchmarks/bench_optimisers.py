@@ -8,8 +8,9 @@ same seeds for every method:
   generations, which is bitwise ``ng.nsga2`` with the same key (``--check`` verifies it).
 * ``nsga2+refine(S)``: NSGA-II to a budget of G generations (the same states as ``nsga2``), then
   ``S`` gradient steps on its first front: the refinement of ``--algo nsga2+refine`` (optax Adam,
-  the CLI's defaults: learning rate 0.01, penalty 10, eps 1, the whole front), done by the very
-  function ``ng.hybrid`` refines with. One point per budget in ``--budgets``.
+  the CLI's defaults: learning rate 0.01, penalty 10, eps 1, the whole front), done by
+  ``naogait_jax.hybrid.refine_front``, which the CLI and ``ng.hybrid`` both refine with. One
+  point per budget in ``--budgets``.
 * ``hybrid(E:S)``: ``ng.hybrid``, a refinement of ``S`` steps every ``E`` GA generations, run
   as chained calls of its compiled loop (``--check`` verifies it against ``ng.hybrid``).
 
@@ -116,24 +117,21 @@ class Problem:
 
     def refine_fn(self, steps: int):
         """NSGA-II state -> (refined, re-ranked state, (n_fn, n_grad) counted evaluations)."""
-        from naogait_jax.hybrid import _refine_front
+        from naogait_jax.hybrid import refine_front
 
         def run(state, lower, upper, lr, penalty):
-            new, m = _refine_front(
+            new, m = refine_front(
                 state,
                 self.fn_one,
                 lower,
                 upper,
-                jnp.zeros(state.F.shape[1], state.F.dtype),  # unused: use_hv=False
                 lr,
                 penalty,
                 config=self.config,
                 grad_steps=steps,
                 n_refine=self.pop,
-                optimizer=None,
                 eps=EPS,
                 temperature=TEMPERATURE,
-                use_hv=False,
             )
             return new, (m["fn_evals"], m["grad_evals"])
 
