@@ -449,22 +449,17 @@ def setup_jax(x64: bool) -> str | None:
 HOST_DEVICES_FLAG = "--xla_force_host_platform_device_count"
 
 
-def split_host_into_cores() -> None:
-    """One XLA CPU device per core (unless $XLA_FLAGS already sets a count).
+def split_host(n: int) -> None:
+    """Make the host CPU ``n`` XLA devices (unless $XLA_FLAGS already sets a count).
 
-    An XLA CPU device computes a population on one core; as several devices, the host's cores
-    each score their share of a sharded population. Only takes effect before JAX starts its
-    CPU backend (the CLI calls it first thing); on a GPU machine it changes nothing that runs.
+    An XLA CPU device computes on one core; as ``n`` devices, ``n`` cores each score their share
+    of a sharded population (``--devices N`` on a machine without accelerators). Takes effect
+    only before JAX starts its CPU backend, so the CLI calls it before anything else; on a GPU
+    machine it changes nothing that runs there.
     """
     flags = os.environ.get("XLA_FLAGS", "")
-    if HOST_DEVICES_FLAG in flags:
-        return
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        cores = os.cpu_count() or 1
-    if cores > 1:
-        os.environ["XLA_FLAGS"] = f"{flags} {HOST_DEVICES_FLAG}={cores}".strip()
+    if HOST_DEVICES_FLAG not in flags and n > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} {HOST_DEVICES_FLAG}={n}".strip()
 
 
 DISTRIBUTED_ENV = ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID")
@@ -557,16 +552,25 @@ def gait_problem(config) -> tuple[Any, Any]:
 
     fn_batch: X (N, 6) [GaitParams order, SI] -> (F (N, 3) [S m, E J, F_v s/m], violation (N,));
     fn_one: x (6,) -> (F (3,), violation ()), differentiable.
+
+    fn_one is jitted and fn_batch is its vmap: tracing the gait pipeline takes seconds of
+    Python, and vmap of a jitted function batches its cached trace, so the shape checks, the
+    initial population, the generation loop (at any batch or device share) and the refinement
+    all reuse one trace.
     """
-    from naogait_jax.objectives import evaluate_array, evaluate_one
+    import jax
+
+    from naogait_jax.objectives import evaluate_one
     from naogait_jax.params import GaitParams
 
-    def fn_batch(X):
-        return evaluate_array(X, config)
-
+    @jax.jit
     def fn_one(x):
         ev = evaluate_one(GaitParams.from_array(x), config)
         return ev.objectives, ev.violation
+
+    @jax.jit
+    def fn_batch(X):
+        return jax.vmap(fn_one)(X)
 
     return fn_batch, fn_one
 
@@ -1554,13 +1558,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     as_program = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
-    split_host_into_cores()
     parser = build_parser(list_baselines=any(a in ("-h", "--help") for a in argv))
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:  # argparse: --help (0) or a bad argument (2, one line)
         return int(e.code or 0) if not isinstance(e.code, str) else 2
     leave = _leave if as_program else (lambda code: code)
+    if args.devices is not None:
+        split_host(args.devices)
     try:
         return leave(_run(args, argv))
     except UsageError as e:

@@ -258,7 +258,9 @@ def _fn_n_obj(fn: BatchFn, n: int, d: int, dtype: str) -> int:
     return int(F.shape[1])
 
 
-def _check_fn(fn: BatchFn, pop_size: int, d: int, config: NSGA2Config) -> int:
+def _check_fn(fn: BatchFn, pop_size: int, d: int, config: NSGA2Config, n_dev: int = 1) -> int:
+    """Check ``fn`` on the batches it will see (a device's share when sharded over ``n_dev``:
+    the same shapes as the run traces, so a jitted ``fn``'s traces are reused); returns m."""
     if not callable(fn):
         raise ValueError(f"fn must be callable, got {type(fn).__name__}")
     dt = jnp.dtype(_float_dtype()).name
@@ -266,9 +268,10 @@ def _check_fn(fn: BatchFn, pop_size: int, d: int, config: NSGA2Config) -> int:
         hash(fn)
     except TypeError as e:
         raise ValueError("fn must be hashable (it is a static argument of jax.jit)") from e
-    m = _fn_n_obj(fn, pop_size, d, dt)
-    lam = config.n_offspring(pop_size)
-    if lam != pop_size and _fn_n_obj(fn, lam, d, dt) != m:
+    n = pop_size // n_dev
+    m = _fn_n_obj(fn, n, d, dt)
+    lam = -(-config.n_offspring(pop_size) // n_dev)  # padded to whole rows per device
+    if lam != n and _fn_n_obj(fn, lam, d, dt) != m:
         raise ValueError("fn returns a different number of objectives for another batch size")
     return m
 
@@ -431,8 +434,8 @@ def nsga2_init(
     pop_size = _check_pop_size(pop_size)
     _check_config(config)
     d = _check_bounds(lower, upper)
-    _check_fn(fn, pop_size, d, config)
     sharding = _sharding_for(devices, pop_size)
+    _check_fn(fn, pop_size, d, config, shd.n_shards(sharding))
     return _init_jit(
         key,
         fn,
@@ -478,8 +481,8 @@ def nsga2_step(
     d = _check_bounds(lower, upper)
     if state.X.shape[1] != d:
         raise ValueError(f"state has d = {state.X.shape[1]} variables, bounds have {d}")
-    _check_fn(fn, state.X.shape[0], d, config)
     sharding = shd.sharding_of(state.X)
+    _check_fn(fn, state.X.shape[0], d, config, shd.n_shards(sharding))
     return _step_jit(key, state, fn, lower, upper, config, ref_point, sharding)
 
 
@@ -512,7 +515,7 @@ def nsga2_run(
     d = _check_bounds(lower, upper)
     if state.X.shape[1] != d:
         raise ValueError(f"state has d = {state.X.shape[1]} variables, bounds have {d}")
-    _check_fn(fn, state.X.shape[0], d, config)
+    _check_fn(fn, state.X.shape[0], d, config, shd.n_shards(shd.sharding_of(state.X)))
     dt = _float_dtype()
     if ref_point is not None:
         ref_point = jnp.asarray(ref_point, dt)
@@ -594,7 +597,7 @@ def nsga2(
         raise ValueError(f"generations must be an int >= 0, got {generations!r}")
     _check_config(config)
     d = _check_bounds(lower, upper)
-    m = _check_fn(fn, pop_size, d, config)
+    m = _check_fn(fn, pop_size, d, config, shd.n_shards(_sharding_for(devices, pop_size)))
     if ref_point is not None:
         ref_np = np.asarray(ref_point, np.float64)
         if ref_np.shape != (m,) or not np.all(np.isfinite(ref_np)):

@@ -111,10 +111,14 @@ def evaluate_one(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Eva
 
 CPU_CHUNK = 64  # gaits per vectorised chunk on the CPU: keeps a chunk's samples in cache
 
+# One gait, jitted: tracing the pipeline takes seconds of Python, and vmap of a jitted function
+# batches its cached trace, so every batch size (and every device's share) reuses one trace.
+_evaluate_one_jit = jax.jit(evaluate_one, static_argnames=("config",))
+
 
 def _evaluate_local(params: GaitParams, config: GaitConfig) -> Evaluation:
     """Scores of the (n,) population held on one device (traced; no jit of its own)."""
-    one = lambda p: evaluate_one(p, config)
+    one = lambda p: _evaluate_one_jit(p, config)
     n = params.T.shape[0]
     if jax.default_backend() == "cpu" and n > 2 * CPU_CHUNK:
         # On the CPU a whole large population in one vmap spills the caches (throughput falls
@@ -152,5 +156,5 @@ def evaluate(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluat
 
 def evaluate_array(x: Array, config: GaitConfig = DEFAULT_CONFIG) -> tuple[Array, Array]:
     """Optimiser-facing form: x (N, 6) in GaitParams field order -> (F (N, 3), violation (N,))."""
-    ev = jax.vmap(lambda row: evaluate_one(GaitParams.from_array(row), config))(x)
+    ev = jax.vmap(lambda row: _evaluate_one_jit(GaitParams.from_array(row), config))(x)
     return ev.objectives, ev.violation

@@ -192,9 +192,16 @@ def map_rows(fn: Callable, sharding: NamedSharding | None) -> Callable:
         return fn
     mesh = sharding.mesh
 
+    n_dev = mesh.devices.size
+
     def wrapped(*args):
         in_specs = jax.tree.map(_row_spec, args)
-        out_shape = jax.eval_shape(fn, *args)  # specs for the outputs, by rank
+        # Output specs by rank, from fn's shapes on one device's rows (the shapes shard_map
+        # traces it with, so a jitted fn is traced once for both).
+        local = jax.tree.map(
+            lambda a: jax.ShapeDtypeStruct((a.shape[0] // n_dev, *a.shape[1:]), a.dtype), args
+        )
+        out_shape = jax.eval_shape(fn, *local)
         out_specs = jax.tree.map(_row_spec, out_shape)
         # check_vma=False: a row function may start loop carries from constants (any scan
         # over joints or time does), which the varying-axis check would reject.

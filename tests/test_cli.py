@@ -103,10 +103,7 @@ def test_config_json_round_trips(full_run):
     info = json.loads((full_run / io.RUN_INFO_FILE).read_text())
     assert info["status"] == "complete" and info["generation"] == 4
     assert len(info["ref_point"]) == 3
-    # One CPU device per core, as many as the population of 12 divides over: a multi-core
-    # machine runs this (and the resume tests) sharded.
-    cores = len(os.sched_getaffinity(0))
-    assert info["devices"] == max(k for k in range(1, cores + 1) if 12 % k == 0)
+    assert info["devices"] == 1  # the CPU is one device unless --devices splits it
 
 
 def test_pareto_csv_header_and_units(full_run):

@@ -144,6 +144,24 @@ def test_cli_devices_bad_values(tmp_path) -> None:
     assert "Traceback" not in r.stderr
 
 
+def test_cli_devices_splits_the_cpu(tmp_path) -> None:
+    """Without $XLA_FLAGS, --devices 2 makes the host two CPU devices and shards over them."""
+    env = _env()
+    env["XLA_FLAGS"] = " ".join(f for f in env["XLA_FLAGS"].split() if ONE_DEVICE_FLAG not in f)
+    out = tmp_path / "run"
+    args = ["--pop", "8", "--gens", "0", "--devices", "2", "--out", str(out), "--no-plots"]
+    r = subprocess.run(
+        [sys.executable, str(SCRIPT), *args, "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((out / "run_info.json").read_text())["devices"] == 2
+
+
 def _free_port() -> int:
     import socket
 
