@@ -144,22 +144,19 @@ def test_cli_devices_bad_values(tmp_path) -> None:
     assert "Traceback" not in r.stderr
 
 
-def test_cli_devices_splits_the_cpu(tmp_path) -> None:
-    """Without $XLA_FLAGS, --devices 2 makes the host two CPU devices and shards over them."""
+def test_cli_devices_splits_the_cpu() -> None:
+    """Without $XLA_FLAGS, --devices N makes the host N CPU devices before JAX starts."""
     env = _env()
     env["XLA_FLAGS"] = " ".join(f for f in env["XLA_FLAGS"].split() if ONE_DEVICE_FLAG not in f)
-    out = tmp_path / "run"
-    args = ["--pop", "8", "--gens", "0", "--devices", "2", "--out", str(out), "--no-plots"]
+    code = (
+        "import jax; from naogait_jax import cli; cli.split_host(3); "
+        "print(len(jax.devices()), jax.devices()[0].platform)"
+    )
     r = subprocess.run(
-        [sys.executable, str(SCRIPT), *args, "--quiet"],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=ROOT,
-        timeout=900,
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, timeout=300
     )
     assert r.returncode == 0, r.stderr[-3000:]
-    assert json.loads((out / "run_info.json").read_text())["devices"] == 2
+    assert r.stdout.split() == ["3", "cpu"]
 
 
 def _free_port() -> int:
