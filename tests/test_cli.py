@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -210,7 +211,8 @@ def test_killed_run_resumes_to_the_same_result(tmp_path, full_run, small_config)
 
 def test_ctrl_c_leaves_a_usable_folder(tmp_path, small_config):
     out = tmp_path / "interrupted"
-    args = ["--pop", "12", "--gens", "2000", "--checkpoint-every", "2", "--chunk", "2"]
+    gens = 1_000_000  # far more than it can run before the interrupt (about 100 a second)
+    args = ["--pop", "12", "--gens", str(gens), "--checkpoint-every", "2", "--chunk", "2"]
     proc = subprocess.Popen(
         [sys.executable, str(SCRIPT), *args, "--config", str(small_config), "--out", str(out)],
         cwd=ROOT,
@@ -226,8 +228,8 @@ def test_ctrl_c_leaves_a_usable_folder(tmp_path, small_config):
                 try:
                     if io.load_checkpoint(ckpt)[1]["generation"] >= 2:
                         break
-                except (OSError, ValueError, KeyError):
-                    pass  # never half-written (atomic), but it may vanish between calls
+                except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+                    pass  # never half-written (atomic), but it may be replaced while read
             time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=600)
@@ -239,7 +241,7 @@ def test_ctrl_c_leaves_a_usable_folder(tmp_path, small_config):
     info = json.loads((out / io.RUN_INFO_FILE).read_text())
     assert info["status"] == "interrupted"
     g = info["generation"]
-    assert 2 <= g < 2000
+    assert 2 <= g < gens
     _, rows = read_rows(out / io.HISTORY_FILE)
     assert int(rows[-1][0]) == g
     for name in (io.PARETO_FILE, io.BEST_GAIT_FILE, io.TRAJECTORY_FILE, io.NAOQI_FILE):
