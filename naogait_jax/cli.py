@@ -891,8 +891,7 @@ def _precompile_run(settings: RunSettings, fn, lower, upper, key, chunk: int, de
     def sds(shape, dtype):
         if sharding is None:
             return jax.ShapeDtypeStruct(shape, dtype)
-        spec = shd.P(shd.AXIS, *([None] * (len(shape) - 1))) if shape else shd.P()
-        return jax.ShapeDtypeStruct(shape, dtype, sharding=shd.NamedSharding(sharding.mesh, spec))
+        return jax.ShapeDtypeStruct(shape, dtype, sharding=shd.rows_sharding(sharding, len(shape)))
 
     i32 = jnp.int32
     state = nsga2.NSGA2State(
@@ -1358,15 +1357,11 @@ def _prepare_out(args: argparse.Namespace) -> tuple[Path, RunSettings]:
                 f"{str(out)!r} already holds a run; use --resume to continue it, "
                 "--force to overwrite it, or another --out"
             )
-        if _is_main_process():
+        from naogait_jax.sharding import is_main_process
+
+        if is_main_process():
             _remove_results(out)
     return out, settings
-
-
-def _is_main_process() -> bool:
-    import jax
-
-    return jax.process_index() == 0
 
 
 def _remove_results(out: Path) -> None:

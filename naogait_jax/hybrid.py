@@ -164,16 +164,10 @@ def refine_front(
 
 def _refine_front(state, fn_one, lower, upper, ref_point, learning_rate, penalty, *, use_hv, **kw):
     """:func:`refine_front` plus the hypervolume before and after (the hybrid's record)."""
-    new, m = refine_front(state, fn_one, lower, upper, learning_rate, penalty, **kw)
-    metrics = {
-        "generation": state.generation,
-        "n_refined": m["n_refined"],
-        "hypervolume_before": _hv(state.F, state.violation, ref_point, use_hv),
-        "hypervolume_after": _hv(new.F, new.violation, ref_point, use_hv),
-        "mean_improvement": m["mean_improvement"],
-        "fn_evals": m["fn_evals"],
-        "grad_evals": m["grad_evals"],
-    }
+    new, metrics = refine_front(state, fn_one, lower, upper, learning_rate, penalty, **kw)
+    metrics["generation"] = state.generation
+    metrics["hypervolume_before"] = _hv(state.F, state.violation, ref_point, use_hv)
+    metrics["hypervolume_after"] = _hv(new.F, new.violation, ref_point, use_hv)
     return new, metrics
 
 

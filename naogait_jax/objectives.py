@@ -144,12 +144,12 @@ def evaluate(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluat
     A population sharded over several devices (:func:`naogait_jax.sharding.shard_population`)
     is scored where it lies, each device its own rows, and the scores come back sharded alike.
     """
-    sharding = shd.sharding_of(params)
     p = GaitParams(*(jnp.atleast_1d(jnp.asarray(v, dtype=jnp.result_type(float))) for v in params))
     shapes = {v.shape for v in p}
     if len(shapes) != 1 or len(next(iter(shapes))) != 1:
         raise ValueError(f"evaluate: all GaitParams fields need the same (N,) shape, got {shapes}")
-    if sharding is not None and shd.sharding_of(p) is not None:
+    sharding = shd.sharding_of(p)  # asarray keeps a sharded population where it is
+    if sharding is not None:
         return _evaluate_sharded(p, config, sharding)
     return _evaluate_batch(p, config)
 

@@ -112,6 +112,13 @@ def _row_spec(leaf: Any) -> P:
     return P(AXIS, *([None] * (np.ndim(leaf) - 1)))
 
 
+def rows_sharding(sharding: NamedSharding, ndim: int) -> NamedSharding:
+    """Placement of an ``ndim``-D population array on ``sharding``'s mesh: rows split, other
+    axes whole; a scalar (``ndim = 0``) is replicated."""
+    spec = P(AXIS, *([None] * (ndim - 1))) if ndim else P()
+    return NamedSharding(sharding.mesh, spec)
+
+
 def shard_population(x: Any, devices: DevicesLike = None) -> Any:
     """Place a population along its first axis over a 1-D mesh of ``devices``.
 
@@ -129,7 +136,7 @@ def shard_population(x: Any, devices: DevicesLike = None) -> Any:
     check_divisible(n, n_shards(sharding))
 
     def place(leaf):
-        s = NamedSharding(sharding.mesh, _row_spec(leaf))
+        s = rows_sharding(sharding, np.ndim(leaf))
         if jax.process_count() == 1:
             return jax.device_put(leaf, s)
         host = np.asarray(leaf)  # every process passes the same population
@@ -168,7 +175,7 @@ def constrain(x: Any, sharding: NamedSharding | None) -> Any:
     def one(leaf):
         if jnp.ndim(leaf) == 0:
             return leaf
-        return jax.lax.with_sharding_constraint(leaf, NamedSharding(sharding.mesh, _row_spec(leaf)))
+        return jax.lax.with_sharding_constraint(leaf, rows_sharding(sharding, leaf.ndim))
 
     return jax.tree.map(one, x)
 
@@ -191,7 +198,6 @@ def map_rows(fn: Callable, sharding: NamedSharding | None) -> Callable:
     if sharding is None:
         return fn
     mesh = sharding.mesh
-
     n_dev = mesh.devices.size
 
     def wrapped(*args):
