@@ -21,13 +21,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from naogait_jax import robot
-from naogait_jax.small_linalg import cross, mm, mv, t_mm, t_mv
+from naogait_jax.small_linalg import mm, mv, t_add, t_cross, t_mm, t_mv, t_scale
 
 Array = jnp.ndarray
 
 # Keeps sqrt/atan2/arccos away from their singular points so gradients stay finite.
 _EPS = 1e-9
-_UNROLL = 1
 # The knee cosine is clamped this far inside [-1, 1]: a fully stretched leg has an infinite
 # arccos slope. It costs at most sqrt(2e-6) ~ 1.4 mrad of knee angle at full stretch.
 _KNEE_COS_MARGIN = 1e-6
@@ -299,22 +298,96 @@ def _rotation_tuple(axis: np.ndarray, a: Array):
     )
 
 
-def _rodrigues(axis: Array, a: Array) -> Array:
-    """(..., 3, 3) rotations about unit axes (..., 3) by angles (...) [rad]."""
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    o = jnp.zeros_like(x)
-    K = jnp.stack(
-        [jnp.stack([o, -z, y], -1), jnp.stack([z, o, -x], -1), jnp.stack([-y, x, o], -1)], -2
-    )
-    s, c = jnp.sin(a)[..., None, None], jnp.cos(a)[..., None, None]
-    return jnp.eye(3, dtype=K.dtype) + s * K + (1.0 - c) * mm(K, K)
-
-
 # Per-joint constants of both legs, (6, 2, 3): joint axis, offset from the previous centre, and
 # the centre of mass of the link it moves (link frame).
 _LEG_AXES = np.stack([robot.joint_axes(s) for s in robot.SIDES], axis=1)
 _LEG_OFFSETS = np.stack([robot.joint_offsets(s) for s in robot.SIDES], axis=1)
 _LEG_COMS = np.stack([robot.link_coms(s) for s in robot.SIDES], axis=1)
+
+
+class LinkMotion(NamedTuple):
+    """One link's motion in tuple form: 3-tuples of scalars, R a tuple of rows. Out of
+    `chain_motion` every scalar gains a leading axis of the leg's six links."""
+
+    R: tuple  # rotation, world frame
+    p: tuple  # frame origin = joint centre [m]
+    com: tuple  # centre of mass [m]
+    com_acc: tuple  # [m/s^2]
+    omega: tuple  # angular velocity [rad/s]
+    alpha: tuple  # angular acceleration [rad/s^2]
+    z: tuple  # world axis of the joint that moves the link
+
+
+def _rotation_about(axis, a):
+    """Rodrigues rotation (tuple rows) about a unit axis given as a 3-tuple of scalars."""
+    c, s = jnp.cos(a), jnp.sin(a)
+    x, y, w = axis
+    k = 1.0 - c
+    return (
+        (c + x * x * k, x * y * k - w * s, x * w * k + y * s),
+        (y * x * k + w * s, c + y * y * k, y * w * k - x * s),
+        (w * x * k - y * s, w * y * k + x * s, c + w * w * k),
+    )
+
+
+def _joint_step(state, axis, offset, c_local, q, qd, qdd):
+    """Advance one joint down a chain: state (R, p, a_p, w, dw) of the parent -> the child's,
+    and its LinkMotion (the forward pass of recursive Newton-Euler, tuple form)."""
+    R, p, a_p, w, dw = state
+    r = t_mv(R, offset)
+    p = t_add(p, r)
+    a_p = t_add(a_p, t_add(t_cross(dw, r), t_cross(w, t_cross(w, r))))
+    z = t_mv(R, axis)  # the joint axis is fixed in parent and child alike
+    R = t_mm(R, _rotation_about(axis, q))
+    dw = t_add(dw, t_add(t_scale(z, qdd), t_cross(w, t_scale(z, qd))))
+    w = t_add(w, t_scale(z, qd))
+    rc = t_mv(R, c_local)
+    com_acc = t_add(a_p, t_add(t_cross(dw, rc), t_cross(w, t_cross(w, rc))))
+    return (R, p, a_p, w, dw), LinkMotion(R, p, t_add(p, rc), com_acc, w, dw, z)
+
+
+def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_consts=None):
+    """Motion of both legs' links with an upright, non-rotating torso, in tuple form.
+
+    q12, qd12, qdd12: (12,) [rad, rad/s, rad/s^2] in JOINTS order; torso_pos, torso_acc: (3,)
+    [m, m/s^2]. Returns (left, right) `LinkMotion`s whose scalars have a leading axis of six
+    links, and, if given, link_fn(motion, consts) of every link stacked the same way (consts:
+    that link's slice of link_consts, a pytree of (6, 2, ...) arrays, joint-major).
+
+    Both legs advance together through a `lax.scan` over their six joints. The loop is what
+    makes XLA compute each link once: unrolled, XLA fuses the whole chain into every consumer
+    (each of twelve torques, say) and recomputes it there. Inside the loop every value is a
+    separate scalar, i.e. one contiguous array under vmap, so each step is a few wide loops.
+    """
+    dtype = jnp.result_type(q12, qd12, qdd12, torso_pos, float)
+    cast = lambda x: jnp.asarray(x, dtype)
+    legs = lambda x: cast(x).reshape(2, 6).T  # (12,) -> (6, 2)
+    ones = jnp.ones_like(cast(q12)[0])
+    zero = (0.0 * ones,) * 3
+    eye = tuple(tuple(ones * float(i == j) for j in range(3)) for i in range(3))
+    start = (eye, tuple(cast(torso_pos)), tuple(cast(torso_acc)), zero, zero)
+    xs = (cast(_LEG_AXES), cast(_LEG_OFFSETS), cast(_LEG_COMS), legs(q12), legs(qd12))
+    xs = xs + (legs(qdd12), link_consts)
+
+    def joint(carry, x):
+        axis, offset, c_local, q, qd, qdd, consts = x
+        new, outs = [], []
+        for leg in range(2):
+            vec = lambda v, leg=leg: tuple(v[leg, i] for i in range(3))
+            state, motion = _joint_step(
+                carry[leg], vec(axis), vec(offset), vec(c_local), q[leg], qd[leg], qdd[leg]
+            )
+            new.append(state)
+            extra = None
+            if link_fn is not None:
+                extra = link_fn(motion, jax.tree.map(lambda c, leg=leg: c[leg], consts))
+            outs.append((motion, extra))
+        return tuple(new), tuple(outs)
+
+    _, ((left, left_extra), (right, right_extra)) = jax.lax.scan(joint, (start, start), xs)
+    if link_fn is None:
+        return left, right
+    return (left, right), (left_extra, right_extra)
 
 
 def body_motion(
@@ -326,57 +399,28 @@ def body_motion(
     torso_pos, torso_acc: (3,) torso origin [m] and its acceleration [m/s^2], world frame.
     Velocities and accelerations are propagated down each chain from the torso (the forward pass
     of recursive Newton-Euler), so they are the exact time derivatives of `body_frames`.
-    Both legs advance together through a `lax.scan` over their six joints: the loop makes XLA
-    keep each joint's state instead of recomputing the chain inside every consumer.
     """
     dtype = jnp.result_type(q12, qd12, qdd12, torso_pos, float)
-    cast = lambda x: jnp.asarray(x, dtype)
-    legs = lambda x: cast(x).reshape(2, 6).T  # (12,) -> (6, 2)
-    xs = (
-        cast(_LEG_AXES),
-        cast(_LEG_OFFSETS),
-        cast(_LEG_COMS),
-        legs(q12),
-        legs(qd12),
-        legs(qdd12),
-    )
-    zero = jnp.zeros((2, 3), dtype)
-    carry0 = (
-        jnp.broadcast_to(jnp.eye(3, dtype=dtype), (2, 3, 3)),
-        jnp.broadcast_to(cast(torso_pos), (2, 3)),
-        jnp.broadcast_to(cast(torso_acc), (2, 3)),
-        zero,
-        zero,
-    )
-
-    def joint(carry, x):
-        R, p, a_p, w, dw = carry
-        axis, offset, c_local, q, qd, qdd = x
-        r = mv(R, offset)
-        p = p + r
-        a_p = a_p + cross(dw, r) + cross(w, cross(w, r))
-        z = mv(R, axis)  # the joint axis is fixed in parent and child alike
-        R = mm(R, _rodrigues(axis, q))
-        dw = dw + z * qdd[:, None] + cross(w, z * qd[:, None])
-        w = w + z * qd[:, None]
-        rc = mv(R, c_local)
-        com_acc = a_p + cross(dw, rc) + cross(w, cross(w, rc))
-        return (R, p, a_p, w, dw), (R, p, p + rc, com_acc, w, dw, z)
-
-    _, (R, p, com, com_acc, w, dw, z) = jax.lax.scan(joint, carry0, xs, unroll=_UNROLL)
-    # (6, 2, ...) joint-major -> (12, ...) in JOINTS order (left leg, then right).
-    flat = lambda x: jnp.swapaxes(x, 0, 1).reshape((12,) + x.shape[2:])
-    R, p, com, com_acc, w, dw, z = map(flat, (R, p, com, com_acc, w, dw, z))
-    frames = jax.vmap(homogeneous)(R, p)
-    torso_frame = homogeneous(jnp.eye(3, dtype=dtype), cast(torso_pos))
+    torso_pos, torso_acc = jnp.asarray(torso_pos, dtype), jnp.asarray(torso_acc, dtype)
+    left, right = chain_motion(q12, qd12, qdd12, torso_pos, torso_acc)
+    # (6,)-leading tuple scalars -> (12, ...) arrays in JOINTS order (left leg, then right).
+    vecs = lambda name: jnp.concatenate(
+        [jnp.stack(getattr(leg, name), -1) for leg in (left, right)]
+    )  # (12, 3)
+    R = jnp.concatenate(
+        [jnp.stack([jnp.stack(row, -1) for row in leg.R], -2) for leg in (left, right)]
+    )  # (12, 3, 3)
+    frames = jax.vmap(homogeneous)(R, vecs("p"))
+    torso_frame = homogeneous(jnp.eye(3, dtype=dtype), torso_pos)
+    torso_com = torso_pos + jnp.asarray(_BODY_COMS_LOCAL[0], dtype)
     zero1 = jnp.zeros((1, 3), dtype)
     return BodyMotion(
         frames=jnp.concatenate([torso_frame[None], frames]),
-        com=jnp.concatenate([(cast(torso_pos) + cast(_BODY_COMS_LOCAL[0]))[None], com]),
-        com_acc=jnp.concatenate([cast(torso_acc)[None], com_acc]),
-        omega=jnp.concatenate([zero1, w]),
-        alpha=jnp.concatenate([zero1, dw]),
-        joint_axes=z,
+        com=jnp.concatenate([torso_com[None], vecs("com")]),
+        com_acc=jnp.concatenate([torso_acc[None], vecs("com_acc")]),
+        omega=jnp.concatenate([zero1, vecs("omega")]),
+        alpha=jnp.concatenate([zero1, vecs("alpha")]),
+        joint_axes=vecs("z"),
     )
 
 

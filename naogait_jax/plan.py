@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from naogait_jax import robot
-from naogait_jax.dynamics import joint_torques
-from naogait_jax.kinematics import BODY_MASSES, _leg_ik_core, body_motion
+from naogait_jax.dynamics import walk_dynamics
+from naogait_jax.kinematics import BODY_MASSES, _leg_ik_core
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams, check_params
 from naogait_jax.trajectory import (
     Timeline,
@@ -28,7 +28,7 @@ from naogait_jax.trajectory import (
     steady_mask,
     timeline,
 )
-from naogait_jax.zmp import multibody_zmp, sole_center_xy, support_signed_distance
+from naogait_jax.zmp import multibody_zmp_tuples, sole_center_xy, support_signed_distance
 
 Array = jnp.ndarray
 
@@ -88,17 +88,19 @@ def walk_state(params: GaitParams, t: Array, config: GaitConfig = DEFAULT_CONFIG
     ((q, torso), (qd, _)), (_, (qdd, torso_acc)), (miss, hip, ankles) = jax.jvp(
         first, (t,), (one,), has_aux=True
     )
-    bm = body_motion(q, qd, qdd, torso, torso_acc)
-    com, com_acc = bm.com, bm.com_acc
-    zmp = multibody_zmp(jnp.asarray(BODY_MASSES, com.dtype), com, com_acc, config.gravity)
-
     lam = load_share(tl, t, config)
+    dyn = walk_dynamics(q, qd, qdd, torso, torso_acc, lam, config.gravity)
+    zmp = jnp.stack(
+        multibody_zmp_tuples(BODY_MASSES.tolist(), dyn.com, dyn.com_acc, config.gravity)
+    )
     c_left = sole_center_xy(ankles[0], "left")
     c_right = sole_center_xy(ankles[1], "right")
     zmp_ref = lam * c_left + (1.0 - lam) * c_right
     contact = contacts(tl, t, config)
     margin = support_signed_distance(zmp, c_left, c_right, contact)
-    tau = joint_torques(bm, lam, config.gravity)
+    tau = jnp.stack(dyn.tau)
+    stack_vecs = lambda vs: jnp.stack([jnp.stack(v) for v in vs])  # 13 tuples -> (13, 3)
+    com, com_acc = stack_vecs(dyn.com), stack_vecs(dyn.com_acc)
     return WalkState(
         t=t,
         hip=hip,

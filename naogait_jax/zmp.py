@@ -37,6 +37,18 @@ def multibody_zmp(masses: Array, com_pos: Array, com_acc: Array, gravity: float 
     return jnp.stack([x, y], axis=-1)
 
 
+def multibody_zmp_tuples(masses, com_pos, com_acc, gravity: float = 9.81):
+    """`multibody_zmp` on tuple values: masses a sequence of B floats [kg], com_pos and com_acc
+    B 3-tuples of scalars [m, m/s^2]. Returns the ZMP (x, y) as a 2-tuple [m]."""
+    den = num_x = num_y = 0.0
+    for m, c, a in zip(masses, com_pos, com_acc, strict=True):
+        w = m * (a[2] + gravity)
+        den = den + w
+        num_x = num_x + w * c[0] - m * a[0] * c[2]
+        num_y = num_y + w * c[1] - m * a[1] * c[2]
+    return num_x / den, num_y / den
+
+
 def sole_center_xy(ankle: Array, side: str) -> Array:
     """(2,) ground-plane sole centre of a flat foot whose ankle is at (3,) `ankle` [m]."""
     return ankle[:2] + jnp.asarray(robot.sole_center(side)[:2], ankle.dtype)
