@@ -11,9 +11,11 @@ file (``--config``; sections ``gait`` = :class:`naogait_jax.params.GaitConfig`, 
 error), and the command-line options. The resolved settings are printed and saved as
 ``config.json``, which ``--config`` accepts again.
 
-Runs are chunked: NSGA-II generations run ``chunk`` at a time inside one jit-compiled
-``nsga2_run`` scan (compiled once), and the state is checkpointed atomically at chunk boundaries
-every ``checkpoint_every`` generations. Every generation's randomness is ``fold_in(run_key, g)``,
+Runs are chunked: NSGA-II generations run ``chunk`` at a time (``nsga2_run`` with
+``separate_fn=True``: variation, the gait evaluation and survival are three compiled programs,
+and the evaluation's is the initial population's, so the costly gait pipeline compiles once),
+and the state is checkpointed atomically at chunk boundaries every ``checkpoint_every``
+generations. Every generation's randomness is ``fold_in(run_key, g)``,
 so a run resumed from a checkpoint (``--resume``) ends bitwise where an uninterrupted run ends.
 Ctrl-C (or SIGTERM) writes the results of the last finished chunk and exits 130.
 
@@ -824,7 +826,9 @@ def _init_record(
     from naogait_jax.nsga2 import nsga2_init
     from naogait_jax.sharding import to_host
 
-    state = nsga2_init(k_init, fn, lower, upper, settings.pop_size, settings.nsga2, devices)
+    state = nsga2_init(
+        k_init, fn, lower, upper, settings.pop_size, settings.nsga2, devices, separate_fn=True
+    )
     F, v = to_host((state.F, state.violation))
     ref = (
         np.asarray(settings.ref_point, np.float64)
@@ -867,11 +871,12 @@ def _record_refinement(rec: RunRecord, before, metrics) -> None:
     )
 
 
-def _precompile_run(settings: RunSettings, fn, lower, upper, key, chunk: int, devices=None):
-    """Start compiling NSGA-II's chunk program in a thread, beside the initial population's
-    compile in the main thread (XLA compiles a program on one core). The program lands in the
-    persistent cache, where the main thread's first ``nsga2_run`` finds it; so this is only
-    worth it with the cache on. Uses nsga2's private jitted scan: skipped if it is not there.
+def _precompile_run(settings: RunSettings, lower, upper, key, devices=None):
+    """Start compiling NSGA-II's generation programs (variation and survival; the gait
+    evaluation they call between them is the initial population's program, compiling in the
+    main thread meanwhile) in a thread: XLA compiles a program on one core. The programs land
+    in the persistent cache, where the first generation finds them; so this is only worth it
+    with the cache on. Uses nsga2's private jitted parts: skipped if they are not there.
     Returns the thread (join it before the first chunk) or None."""
     import threading
 
@@ -879,13 +884,15 @@ def _precompile_run(settings: RunSettings, fn, lower, upper, key, chunk: int, de
     import jax.numpy as jnp
 
     nsga2 = importlib.import_module("naogait_jax.nsga2")  # the module, not ng.nsga2
-    run_jit = getattr(nsga2, "_run_jit", None)
-    if run_jit is None or not hasattr(nsga2, "NSGA2State"):
+    parts = [getattr(nsga2, n, None) for n in ("_variation_jit", "_survival_jit", "_eval_rows")]
+    if any(p is None for p in parts) or not hasattr(nsga2, "NSGA2State"):
         return None
+    variation, survival, eval_rows = parts
     from naogait_jax import sharding as shd
 
     dt = jnp.result_type(float)
     N, d = settings.pop_size, int(lower.shape[0])
+    rows = eval_rows(N, settings.nsga2)
     sharding = None if devices is None else shd.population_sharding(devices)
 
     def sds(shape, dtype):
@@ -899,13 +906,14 @@ def _precompile_run(settings: RunSettings, fn, lower, upper, key, chunk: int, de
         sds((), i32), sds((), i32),
     )  # fmt: skip
     ref = jax.ShapeDtypeStruct((3,), dt)
+    children = jax.ShapeDtypeStruct((rows, d), dt)
+    scores = (jax.ShapeDtypeStruct((rows, 3), dt), jax.ShapeDtypeStruct((rows,), dt))
 
     def work():
         try:
-            run_jit.lower(
-                state, key, fn, lower, upper, settings.nsga2, chunk, ref, sharding
-            ).compile()
-        except Exception:  # an optimisation only: the first chunk compiles it otherwise
+            variation.lower(key, state, lower, upper, settings.nsga2, rows).compile()
+            survival.lower(state, children, *scores, settings.nsga2, ref, sharding).compile()
+        except Exception:  # an optimisation only: the first generation compiles them otherwise
             pass
 
     th = threading.Thread(target=work, name="precompile-nsga2", daemon=True)
@@ -959,7 +967,7 @@ def run_ga(
 
                 io.precompile_report(settings.gait)
                 if G > 0:
-                    pre = _precompile_run(settings, fn, lower, upper, k_run, min(chunk, G), devices)
+                    pre = _precompile_run(settings, lower, upper, k_run, devices)
             if not quiet:
                 print(
                     f"[{PROG}] compiling the gait evaluation (cached for later runs) ...",
@@ -980,7 +988,7 @@ def run_ga(
             rec.refined = False  # --gens extended a refined run: refine again at the end
         if pre is not None:
             with _timed("init_s"):
-                pre.join()  # the chunk program is (being) compiled: do not compile it twice
+                pre.join()  # the generation programs are (being) compiled: not twice
         bar = _Progress(G, rec.generation, settings.algo, quiet)
         last_ckpt = rec.generation
         while rec.generation < G:
@@ -988,8 +996,9 @@ def run_ga(
             n = min(rec.chunk, G - g0)
             t_chunk = time.perf_counter()
             state, metrics = nsga2_run(
-                rec.state, k_run, fn, lower, upper, settings.nsga2, n, rec.ref_point
-            )
+                rec.state, k_run, fn, lower, upper, settings.nsga2, n, rec.ref_point,
+                separate_fn=True,
+            )  # fmt: skip
             hist = finalize_history(metrics, rec.ref_point)  # waits for the chunk
             refine_metrics = None
             if (

@@ -310,11 +310,22 @@ def _evaluate(fn: BatchFn, X: jax.Array, sharding=None) -> tuple[jax.Array, jax.
     return F, ops.sanitize_violation(F, v)
 
 
-def _init_impl(key, fn, lower, upper, pop_size, sort_unroll, sort_rows_per_pass, sharding=None):
+def _init_population(key, lower, upper, pop_size, rows=None):
+    """(rows or pop_size, d) uniform samples; rows > pop_size pads with copies of the first."""
     dt = _float_dtype()
     lower, upper = jnp.asarray(lower, dt), jnp.asarray(upper, dt)
     X = jax.random.uniform(key, (pop_size, lower.shape[0]), dt, lower, upper)
-    F, v = _evaluate(fn, X, sharding)
+    return X if rows is None else _pad_to(X, rows)
+
+
+def _pad_to(X, rows: int):
+    if rows == X.shape[0]:
+        return X
+    return jnp.concatenate([X, jnp.broadcast_to(X[:1], (rows - X.shape[0], X.shape[1]))])
+
+
+def _init_sort(X, F, v, pop_size, sort_unroll, sort_rows_per_pass, sharding=None):
+    X, F, v = X[:pop_size], F[:pop_size], v[:pop_size]
     X, F, v = shd.replicate((X, F, v), sharding)  # sorted on every device, as in a step
     rank = ops.non_dominated_rank(F, v, unroll=sort_unroll, rows_per_pass=sort_rows_per_pass)
     crowd = ops.crowding_distance(F, rank)
@@ -322,9 +333,16 @@ def _init_impl(key, fn, lower, upper, pop_size, sort_unroll, sort_rows_per_pass,
     return shd.constrain(state, sharding)
 
 
-def _step_impl(key, state, fn, lower, upper, config, ref_point, sharding=None):
+def _init_impl(key, fn, lower, upper, pop_size, sort_unroll, sort_rows_per_pass, sharding=None):
+    X = _init_population(key, lower, upper, pop_size)
+    F, v = _evaluate(fn, X, sharding)
+    return _init_sort(X, F, v, pop_size, sort_unroll, sort_rows_per_pass, sharding)
+
+
+def _variation(key, state, lower, upper, config, rows=None):
+    """The generation's lam children (rows or lam, d); rows > lam pads with copies of the first
+    (scored, then cut off before survival)."""
     N, d = state.X.shape
-    m = state.F.shape[1]
     dt = state.X.dtype
     lower, upper = jnp.asarray(lower, dt), jnp.asarray(upper, dt)
     lam = config.n_offspring(N)
@@ -350,12 +368,19 @@ def _step_impl(key, state, fn, lower, upper, config, ref_point, sharding=None):
     children = ops.polynomial_mutation(
         k_mut, children, lower, upper, eta=config.eta_mutation, prob_var=pm
     )
-    Fc, vc = _evaluate(fn, children, sharding)
+    return children if rows is None else _pad_to(children, rows)
 
-    # (mu + lambda) survival of N + lam back to N.
-    X = jnp.concatenate([state.X, children])
-    F = jnp.concatenate([state.F, Fc])
-    v = jnp.concatenate([state.violation, vc])
+
+def _survival(state, children, Fc, vc, config, ref_point, sharding=None):
+    """(mu + lambda) survival of the population and its scored children (the first lam rows of
+    children, Fc, vc count), and the generation's metrics."""
+    N = state.X.shape[0]
+    m = state.F.shape[1]
+    dt = state.X.dtype
+    lam = config.n_offspring(N)
+    X = jnp.concatenate([state.X, children[:lam]])
+    F = jnp.concatenate([state.F, Fc[:lam]])
+    v = jnp.concatenate([state.violation, vc[:lam]])
     # Sharded: the sort compares every row with every other, so every device takes all N + lam
     # rows ((N + lam)(d + m + 1) numbers, one all-gather) and sorts them itself; left to
     # partition the sort, XLA moves (N + lam)^2-sized blocks between devices instead.
@@ -392,6 +417,12 @@ def _step_impl(key, state, fn, lower, upper, config, ref_point, sharding=None):
     return shd.constrain(new, sharding), shd.replicate(metrics, sharding)
 
 
+def _step_impl(key, state, fn, lower, upper, config, ref_point, sharding=None):
+    children = _variation(key, state, lower, upper, config)
+    Fc, vc = _evaluate(fn, children, sharding)
+    return _survival(state, children, Fc, vc, config, ref_point, sharding)
+
+
 # Only the sort settings of the config matter for the initial population: configs differing in
 # anything else share one compiled init.
 _init_jit = jax.jit(
@@ -399,6 +430,36 @@ _init_jit = jax.jit(
     static_argnames=("fn", "pop_size", "sort_unroll", "sort_rows_per_pass", "sharding"),
 )
 _step_jit = jax.jit(_step_impl, static_argnames=("fn", "config", "sharding"))
+
+
+# fn as a program of its own (``separate_fn``): one compile of fn at (rows, d) serves the
+# initial population and every generation's children, both padded to rows = max(N, lam).
+_evaluate_jit = jax.jit(_evaluate, static_argnames=("fn", "sharding"))
+_init_population_jit = jax.jit(_init_population, static_argnames=("pop_size", "rows"))
+_init_sort_jit = jax.jit(
+    _init_sort, static_argnames=("pop_size", "sort_unroll", "sort_rows_per_pass", "sharding")
+)
+_variation_jit = jax.jit(_variation, static_argnames=("config", "rows"))
+_survival_jit = jax.jit(_survival, static_argnames=("config", "sharding"))
+
+
+def _eval_rows(pop_size: int, config: NSGA2Config) -> int:
+    return max(pop_size, config.n_offspring(pop_size))
+
+
+def _run_separate(state, key, fn, lower, upper, config, generations, ref_point, sharding):
+    # A Python loop over generations (three compiled calls each, about 0.1 ms of dispatch):
+    # the price of not compiling fn into every chunk length's program.
+    rows = _eval_rows(state.X.shape[0], config)
+    history = []
+    for _ in range(generations):
+        children = _variation_jit(key, state, lower, upper, config, rows)
+        Fc, vc = _evaluate_jit(fn, children, sharding)
+        state, metrics = _survival_jit(state, children, Fc, vc, config, ref_point, sharding)
+        history.append(metrics)
+    if not history:  # what the scan returns for zero generations
+        return _run_jit(state, key, fn, lower, upper, config, 0, ref_point, sharding)
+    return state, jax.tree.map(lambda *xs: jnp.stack(xs), *history)
 
 
 @functools.partial(jax.jit, static_argnames=("fn", "config", "generations", "sharding"))
@@ -417,6 +478,7 @@ def nsga2_init(
     pop_size: int,
     config: NSGA2Config = NSGA2Config(),
     devices: shd.DevicesLike = None,
+    separate_fn: bool = False,
 ) -> NSGA2State:
     """Uniform random initial population in ``[lower, upper]``, evaluated, ranked and crowded.
 
@@ -425,6 +487,8 @@ def nsga2_init(
       pop_size: N >= 4. config: static settings.
       devices: None (one device) or the devices to spread the population over (a count, a list,
         a Mesh; see :mod:`naogait_jax.sharding`); ``pop_size`` must divide by their number.
+      separate_fn: score with ``fn`` compiled as a program of its own, the one that
+        ``nsga2_run(..., separate_fn=True)`` calls (see there).
     Returns:
       :class:`NSGA2State` with ``generation = 0`` and ``n_evals = pop_size`` (sharded along the
       population axis when ``devices`` names more than one device).
@@ -436,6 +500,12 @@ def nsga2_init(
     d = _check_bounds(lower, upper)
     sharding = _sharding_for(devices, pop_size)
     _check_fn(fn, pop_size, d, config, shd.n_shards(sharding))
+    if separate_fn:
+        rows = _eval_rows(pop_size, config)
+        X = _init_population_jit(key, lower, upper, pop_size, rows)
+        F, v = _evaluate_jit(fn, X, sharding)
+        args = (pop_size, config.sort_unroll, config.sort_rows_per_pass, sharding)
+        return _init_sort_jit(X, F, v, *args)
     return _init_jit(
         key,
         fn,
@@ -495,8 +565,15 @@ def nsga2_run(
     config: NSGA2Config = NSGA2Config(),
     generations: int = 1,
     ref_point: jax.Array | None = None,
+    separate_fn: bool = False,
 ) -> tuple[NSGA2State, dict[str, jax.Array]]:
     """``generations`` NSGA-II steps from ``state`` in one jit-compiled ``lax.scan``.
+
+    ``separate_fn=True`` instead compiles ``fn`` as a program of its own, at the shape
+    ``nsga2_init(..., separate_fn=True)`` uses too, and runs the generations as a host loop of
+    three compiled calls (variation, ``fn``, survival). For an ``fn`` that takes long to compile
+    (the gait problem: seconds) this compiles it once in all instead of once more for every
+    chunk length; the loop costs about 0.1 ms of dispatch a generation. Same results.
 
     Chunks compose bitwise: ``run(run(s, k, ..., 25), k, ..., 75)`` equals ``run(s, k, ..., 100)``
     (same ``key`` for every chunk). Compiled once per (fn, config, generations, shapes, dtypes).
@@ -523,7 +600,8 @@ def nsga2_run(
             raise ValueError(
                 f"ref_point must have shape {state.F.shape[1:]}, got {ref_point.shape}"
             )
-    return _run_jit(
+    run = _run_separate if separate_fn else _run_jit
+    return run(
         state,
         key,
         fn,
