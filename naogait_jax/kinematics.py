@@ -346,6 +346,13 @@ def _joint_step(state, axis, offset, c_local, q, qd, qdd):
     return (R, p, a_p, w, dw), LinkMotion(R, p, t_add(p, rc), com_acc, w, dw, z)
 
 
+# How `chain_motion` runs its loop: None picks by backend. On the CPU the loop stays a loop
+# (unrolled, XLA recomputes the chain in each consumer: 2x slower there); on a GPU it is
+# unrolled, which lets XLA fuse the chain into its consumers instead of storing every link's
+# values to memory between joints (recomputing is cheap there, memory traffic is not).
+_CHAIN_UNROLL: bool | int | None = None
+
+
 def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_consts=None):
     """Motion of both legs' links with an upright, non-rotating torso, in tuple form.
 
@@ -354,10 +361,11 @@ def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_cons
     links, and, if given, link_fn(motion, consts) of every link stacked the same way (consts:
     that link's slice of link_consts, a pytree of (6, 2, ...) arrays, joint-major).
 
-    Both legs advance together through a `lax.scan` over their six joints. The loop is what
-    makes XLA compute each link once: unrolled, XLA fuses the whole chain into every consumer
-    (each of twelve torques, say) and recomputes it there. Inside the loop every value is a
-    separate scalar, i.e. one contiguous array under vmap, so each step is a few wide loops.
+    Both legs advance together through a `lax.scan` over their six joints. On the CPU the loop
+    is what makes XLA compute each link once: unrolled, XLA fuses the whole chain into every
+    consumer (each of twelve torques, say) and recomputes it there (see _CHAIN_UNROLL). Inside
+    the loop every value is a separate scalar, i.e. one contiguous array under vmap, so each
+    step is a few wide loops.
     """
     dtype = jnp.result_type(q12, qd12, qdd12, torso_pos, float)
     cast = lambda x: jnp.asarray(x, dtype)
@@ -384,7 +392,10 @@ def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_cons
             outs.append((motion, extra))
         return tuple(new), tuple(outs)
 
-    _, ((left, left_extra), (right, right_extra)) = jax.lax.scan(joint, (start, start), xs)
+    unroll = _CHAIN_UNROLL if _CHAIN_UNROLL is not None else jax.default_backend() != "cpu"
+    _, ((left, left_extra), (right, right_extra)) = jax.lax.scan(
+        joint, (start, start), xs, unroll=unroll
+    )
     if link_fn is None:
         return left, right
     return (left, right), (left_extra, right_extra)
