@@ -346,11 +346,10 @@ def _joint_step(state, axis, offset, c_local, q, qd, qdd):
     return (R, p, a_p, w, dw), LinkMotion(R, p, t_add(p, rc), com_acc, w, dw, z)
 
 
-# How `chain_motion` runs its loop: None picks by backend. On the CPU the loop stays a loop
-# (unrolled, XLA recomputes the chain in each consumer: 2x slower there); on a GPU it is
-# unrolled, which lets XLA fuse the chain into its consumers instead of storing every link's
-# values to memory between joints (recomputing is cheap there, memory traffic is not).
-_CHAIN_UNROLL: bool | int | None = None
+# `lax.scan`'s unroll for `chain_motion`'s joint loop (a tuning knob: clear JAX's caches after
+# changing it). Rolled, XLA computes each link once; unrolled, it fuses the chain into its
+# consumers and recomputes it there: on the CPU 3-4x the FLOPs and 3x the compile time.
+_CHAIN_UNROLL: bool | int = 1
 
 
 def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_consts=None):
@@ -392,9 +391,8 @@ def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_cons
             outs.append((motion, extra))
         return tuple(new), tuple(outs)
 
-    unroll = _CHAIN_UNROLL if _CHAIN_UNROLL is not None else jax.default_backend() != "cpu"
     _, ((left, left_extra), (right, right_extra)) = jax.lax.scan(
-        joint, (start, start), xs, unroll=unroll
+        joint, (start, start), xs, unroll=_CHAIN_UNROLL
     )
     if link_fn is None:
         return left, right
