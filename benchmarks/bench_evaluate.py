@@ -5,9 +5,9 @@ NumPy reference, side by side in one run, for batch sizes from 1 up to --max-bat
     python benchmarks/bench_evaluate.py --max-batch 65536    # on a GPU (--threads 9: compile
                                                              # all sizes at once)
 
-Also counts the work of one gait evaluation (XLA's FLOP and byte estimates of the compiled
-program) and reports the achieved rates. Writes benchmarks/results/evaluate_<platform>.json
-(after every batch size).
+Also counts the work of one gait evaluation (XLA's FLOP count of the program before
+optimisation, the joint loop unrolled) and reports the achieved FLOP rate. Writes
+benchmarks/results/evaluate_<platform>.json (after every batch size).
 """
 
 from __future__ import annotations
@@ -40,10 +40,32 @@ def _batch_fn(x):
     return ev.objectives, ev.violation
 
 
-def _cost(compiled) -> dict:
-    ca = compiled.cost_analysis()
+def _cost(stage) -> dict:
+    ca = stage.cost_analysis()
     ca = ca[0] if isinstance(ca, list) else ca
-    return {"flops": float(ca.get("flops", 0.0)), "bytes": float(ca.get("bytes accessed", 0.0))}
+    return {
+        "flops": float(ca.get("flops", 0.0)),
+        "transcendentals": float(ca.get("transcendentals", 0.0)),
+        "bytes": float(ca.get("bytes accessed", 0.0)),
+    }
+
+
+def _work_per_gait() -> dict:
+    """The arithmetic one gait needs: XLA's count for the program before optimisation, with the
+    joint loop unrolled. (The compiled program's own count is no measure of the work: it counts
+    a loop body once, so the joint loop and the CPU's lax.map of chunks hide most of the work,
+    and fusions that recompute their producers inflate it.)"""
+    from naogait_jax import kinematics
+
+    saved = kinematics._CHAIN_UNROLL
+    kinematics._CHAIN_UNROLL = True
+    try:
+        jax.clear_caches()
+        cost = _cost(jax.jit(_batch_fn).lower(jnp.asarray(_population(1))))
+    finally:
+        kinematics._CHAIN_UNROLL = saved
+        jax.clear_caches()
+    return {"flops": cost["flops"], "transcendentals": cost["transcendentals"]}
 
 
 def main(argv=None) -> int:
@@ -76,10 +98,17 @@ def main(argv=None) -> int:
     loop_s = (time.perf_counter() - t0) / len(xl)
     print(f"jax, python loop: {1.0 / loop_s:9.1f} gaits/s  ({1e3 * loop_s:.2f} ms/gait)")
 
+    work = _work_per_gait()
+    print(
+        f"work per gait: {work['flops'] / 1e6:.2f} MFLOP and {work['transcendentals'] / 1e3:.0f}k"
+        " transcendentals (XLA's count before optimisation)"
+    )
+
     sizes = [b for b in (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536) if b <= args.max_batch]
     record = {
         "env": env,
         "config": DEFAULT_CONFIG.to_dict(),
+        "work_per_gait": work,
         "reference_s_per_gait": ref_s,
         "python_loop_s_per_gait": loop_s,
         "batches": rows,
@@ -102,10 +131,10 @@ def main(argv=None) -> int:
             "compile_s": compile_s,
             **t.as_dict(),
             "gaits_per_s": rate,
-            "flops_per_gait": cost["flops"] / batch,
-            "bytes_per_gait": cost["bytes"] / batch,
-            "gflops_per_s": cost["flops"] / t.median_s / 1e9,
-            "gbytes_per_s": cost["bytes"] / t.median_s / 1e9,
+            "gflops_per_s": work["flops"] * rate / 1e9,
+            # the compiled program's own counts (see _work_per_gait for what they miss)
+            "xla_flops_per_gait": cost["flops"] / batch,
+            "xla_bytes_per_gait": cost["bytes"] / batch,
             "vs_reference": rate * ref_s,
             "vs_python_loop": rate * loop_s,
         }
