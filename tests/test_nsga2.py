@@ -332,6 +332,28 @@ def test_chunked_run_equals_single_run_bitwise() -> None:
     _assert_trees_equal(s4, nsga2_run(s0, key, fn, lo, up, cfg, _CHUNK, _SMALL_REF)[0])
 
 
+def test_separate_fn_equals_scan_bitwise() -> None:
+    """fn compiled as its own program (one shape for the initial population and the padded
+    children) gives the scan's run: TNK rounds the same at any batch size. The seed preset's
+    gap exercises the padding (15 children padded to the population's 16 rows)."""
+    tnk = get_problem("tnk")
+    cfg, key = SEED_PRESET.config, jax.random.key(5)
+    lo, up = tnk.lower, tnk.upper
+    ref = jnp.array([1.5, 1.5])
+    runs = []
+    for separate in (False, True):
+        s = nsga2_init(jax.random.key(1), tnk.fn, lo, up, _POP, cfg, separate_fn=separate)
+        s, m = nsga2_run(s, key, tnk.fn, lo, up, cfg, _GENS, ref, separate_fn=separate)
+        empty = nsga2_run(s, key, tnk.fn, lo, up, cfg, 0, ref, separate_fn=separate)[1]
+        runs.append((s, m, empty))
+    (a, ma, ea), (b, mb, eb) = runs
+    _assert_trees_equal(a, b)
+    for k in ma:
+        np.testing.assert_array_equal(np.asarray(ma[k]), np.asarray(mb[k]))
+        assert np.shape(ea[k]) == np.shape(eb[k]) and np.shape(ea[k])[0] == 0
+    assert int(b.n_evals) == _POP + 15 * _GENS  # padded rows are not counted
+
+
 def test_callback_chunks_do_not_change_result() -> None:
     seen = []
 
