@@ -457,8 +457,14 @@ def _run_separate(state, key, fn, lower, upper, config, generations, ref_point, 
         Fc, vc = _evaluate_jit(fn, children, sharding)
         state, metrics = _survival_jit(state, children, Fc, vc, config, ref_point, sharding)
         history.append(metrics)
-    if not history:  # what the scan returns for zero generations
-        return _run_jit(state, key, fn, lower, upper, config, 0, ref_point, sharding)
+    if not history:  # what the scan returns for zero generations (shapes only: no compile)
+        N, d = state.X.shape
+        dt = state.X.dtype
+        scored = [jax.ShapeDtypeStruct(s, dt) for s in ((rows, d), (rows, state.F.shape[1]))]
+        scored.append(jax.ShapeDtypeStruct((rows,), dt))
+        survive = lambda *a: _survival(*a, config, ref_point, sharding)
+        shapes = jax.eval_shape(survive, state, *scored)[1]
+        return state, jax.tree.map(lambda a: jnp.zeros((0, *a.shape), a.dtype), shapes)
     return state, jax.tree.map(lambda *xs: jnp.stack(xs), *history)
 
 
