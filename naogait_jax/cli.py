@@ -64,17 +64,25 @@ def _timed(stage: str):
 
 
 @contextlib.contextmanager
-def _interrupts_deferred():
-    """Hold SIGINT/SIGTERM back for the block (a record update that must not be torn), then
-    raise KeyboardInterrupt if one came. A no-op outside the main thread."""
+def _interrupts_deferred(second_interrupts: bool = False):
+    """Hold SIGINT/SIGTERM back for the block (a record update that must not be torn, or a
+    whole chunk), then raise KeyboardInterrupt if one came. second_interrupts: a second signal
+    raises at once (a user who presses Ctrl-C twice does not wait for a long chunk). A no-op
+    outside the main thread."""
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     caught: list[int] = []
+
+    def handler(signum, frame):
+        caught.append(signum)
+        if second_interrupts and len(caught) > 1:
+            raise KeyboardInterrupt
+
     sigs = [signal.SIGINT, signal.SIGTERM]
-    old = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum)) for sig in sigs}
+    old = {sig: signal.signal(sig, handler) for sig in sigs}
     try:
         yield
     finally:
@@ -992,61 +1000,67 @@ def run_ga(
         bar = _Progress(G, rec.generation, settings.algo, quiet)
         last_ckpt = rec.generation
         while rec.generation < G:
-            g0, evals0 = rec.generation, int(rec.state.n_evals)
-            n = min(rec.chunk, G - g0)
-            t_chunk = time.perf_counter()
-            state, metrics = nsga2_run(
-                rec.state, k_run, fn, lower, upper, settings.nsga2, n, rec.ref_point,
-                separate_fn=True,
-            )  # fmt: skip
-            hist = finalize_history(metrics, rec.ref_point)  # waits for the chunk
-            refine_metrics = None
-            if (
-                settings.algo == "hybrid"
-                and n == settings.hybrid.grad_every
-                and (settings.hybrid.grad_steps > 0)
-            ):
-                before = state
-                state, refine_metrics = _refine_front(
-                    state, fn_one, lower, upper, settings.hybrid, settings.pop_size, settings.nsga2
+            # A signal during the chunk is held until the chunk is committed, then ends the run
+            # at this safe point (a second one ends it at once). Raised from inside the chunk's
+            # many compiled calls instead, an interrupt could be lost in JAX's dispatch.
+            with _interrupts_deferred(second_interrupts=True):
+                g0, evals0 = rec.generation, int(rec.state.n_evals)
+                n = min(rec.chunk, G - g0)
+                t_chunk = time.perf_counter()
+                state, metrics = nsga2_run(
+                    rec.state, k_run, fn, lower, upper, settings.nsga2, n, rec.ref_point,
+                    separate_fn=True,
+                )  # fmt: skip
+                hist = finalize_history(metrics, rec.ref_point)  # waits for the chunk
+                refine_metrics = None
+                if (
+                    settings.algo == "hybrid"
+                    and n == settings.hybrid.grad_every
+                    and (settings.hybrid.grad_steps > 0)
+                ):
+                    before = state
+                    state, refine_metrics = _refine_front(
+                        state, fn_one, lower, upper, settings.hybrid, settings.pop_size,
+                        settings.nsga2,
+                    )  # fmt: skip
+                jax.block_until_ready(state)
+                # The chunk is complete: commit it as a whole (even a second signal waits for
+                # the commit).
+                with _interrupts_deferred():
+                    t_end = time.perf_counter()
+                    TIMINGS["generations_s"] = TIMINGS.get("generations_s", 0.0) + t_end - t_chunk
+                    rec.state = state
+                    vmin = float(np.min(to_host(state.violation)))  # known at chunk ends only
+                    for i in range(n):
+                        _append(
+                            rec.history,
+                            generation=g0 + i + 1,
+                            n_evals=int(hist["n_evals"][i]) + rec.extra_evals,
+                            hypervolume=float(hist["hypervolume"][i]),
+                            feasible_fraction=float(hist["feasible_fraction"][i]),
+                            best=np.asarray(hist["best"][i], np.float64),
+                            elapsed_s=base + (t_chunk - t0) + (t_end - t_chunk) * (i + 1) / n,
+                            min_violation=vmin if i == n - 1 else math.nan,
+                        )
+                    if refine_metrics is not None:  # counted from the next generation, as hybrid()
+                        _record_refinement(rec, before, refine_metrics)
+                    rec.elapsed = elapsed()
+                    due = rec.generation - last_ckpt >= settings.checkpoint_every
+                    if due or rec.generation == G:
+                        save_checkpoint(out, settings, rec)
+                        last_ckpt = rec.generation
+                evals = int(hist["n_evals"][-1]) - evals0
+                bar.update(
+                    n,
+                    evals / max(t_end - t_chunk, 1e-9),
+                    float(hist["hypervolume"][-1]),
+                    float(hist["feasible_fraction"][-1]),
+                    hist["best"][-1],
                 )
-            jax.block_until_ready(state)
-            # The chunk is complete: commit it as a whole (an interrupt before here loses only
-            # this chunk; one arriving during the commit waits until it is done).
-            with _interrupts_deferred():
-                t_end = time.perf_counter()
-                TIMINGS["generations_s"] = TIMINGS.get("generations_s", 0.0) + t_end - t_chunk
-                rec.state = state
-                vmin = float(np.min(to_host(state.violation)))  # known at chunk ends only
-                for i in range(n):
-                    _append(
-                        rec.history,
-                        generation=g0 + i + 1,
-                        n_evals=int(hist["n_evals"][i]) + rec.extra_evals,
-                        hypervolume=float(hist["hypervolume"][i]),
-                        feasible_fraction=float(hist["feasible_fraction"][i]),
-                        best=np.asarray(hist["best"][i], np.float64),
-                        elapsed_s=base + (t_chunk - t0) + (t_end - t_chunk) * (i + 1) / n,
-                        min_violation=vmin if i == n - 1 else math.nan,
-                    )
-                if refine_metrics is not None:  # counted from the next generation on, as hybrid()
-                    _record_refinement(rec, before, refine_metrics)
-                rec.elapsed = elapsed()
-                if rec.generation - last_ckpt >= settings.checkpoint_every or rec.generation == G:
+                if stop_after is not None and stop_after <= rec.generation < G:
                     save_checkpoint(out, settings, rec)
-                    last_ckpt = rec.generation
-            evals = int(hist["n_evals"][-1]) - evals0
-            bar.update(
-                n,
-                evals / max(t_end - t_chunk, 1e-9),
-                float(hist["hypervolume"][-1]),
-                float(hist["feasible_fraction"][-1]),
-                hist["best"][-1],
-            )
-            if stop_after is not None and stop_after <= rec.generation < G:
-                save_checkpoint(out, settings, rec)
-                rec.status = "stopped"
-                return rec
+                    rec.status = "stopped"
+                    return rec
         bar.close()
         bar = None
         if settings.algo == "nsga2+refine" and not rec.refined and settings.refine.steps > 0:
