@@ -17,7 +17,8 @@ and the evaluation's is the initial population's, so the costly gait pipeline co
 and the state is checkpointed atomically at chunk boundaries every ``checkpoint_every``
 generations. Every generation's randomness is ``fold_in(run_key, g)``,
 so a run resumed from a checkpoint (``--resume``) ends bitwise where an uninterrupted run ends.
-Ctrl-C (or SIGTERM) writes the results of the last finished chunk and exits 130.
+Ctrl-C (or SIGTERM) lets the running chunk finish, writes the results and exits 130; a second
+Ctrl-C stops at once with the last finished chunk's results.
 
 Exit codes: 0 done; 2 bad arguments or settings (one line on stderr); 3 stopped by
 ``--stop-after-gens`` (a testing hook that leaves the folder as a killed run would);
