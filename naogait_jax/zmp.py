@@ -20,20 +20,13 @@ def multibody_zmp(masses: Array, com_pos: Array, com_acc: Array, gravity: float 
     accelerations [m/s^2], world frame. Returns (..., 2) ZMP (x, y) [m]:
     x_zmp = (sum m (zdd + g) x - sum m xdd z) / sum m (zdd + g), and likewise y.
     """
-    masses = jnp.asarray(masses)
     com_pos = jnp.asarray(com_pos)
     com_acc = jnp.asarray(com_acc)
-    m = jnp.broadcast_to(masses, com_pos.shape[:-1])
-    w = m * (com_acc[..., 2] + gravity)  # (..., B)
-    mx, my = m * com_acc[..., 0], m * com_acc[..., 1]
+    m = jnp.broadcast_to(jnp.asarray(masses), com_pos.shape[:-1])
     # Body sums term by term (they fuse on the CPU, unlike a reduce over a small axis).
-    B = com_pos.shape[-2]
-    den = num_x = num_y = 0.0
-    for b in range(B):
-        den = den + w[..., b]
-        num_x = num_x + w[..., b] * com_pos[..., b, 0] - mx[..., b] * com_pos[..., b, 2]
-        num_y = num_y + w[..., b] * com_pos[..., b, 1] - my[..., b] * com_pos[..., b, 2]
-    x, y = num_x / den, num_y / den
+    bodies = range(com_pos.shape[-2])
+    vecs = lambda a: [tuple(a[..., b, i] for i in range(3)) for b in bodies]
+    x, y = multibody_zmp_tuples([m[..., b] for b in bodies], vecs(com_pos), vecs(com_acc), gravity)
     return jnp.stack([x, y], axis=-1)
 
 
