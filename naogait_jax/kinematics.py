@@ -284,18 +284,13 @@ class BodyMotion(NamedTuple):
 
 def _rotation_tuple(axis: np.ndarray, a: Array):
     # Joint rotation as a tuple matrix (IK); x and y axes in closed form, others by Rodrigues.
+    is_x, is_y = np.array_equal(axis, [1.0, 0.0, 0.0]), np.array_equal(axis, [0.0, 1.0, 0.0])
+    if not (is_x or is_y):
+        return _rotation_about(tuple(float(v) for v in axis), a)
     c, s = jnp.cos(a), jnp.sin(a)
-    if np.array_equal(axis, [1.0, 0.0, 0.0]):
+    if is_x:
         return ((1.0, 0.0, 0.0), (0.0, c, -s), (0.0, s, c))
-    if np.array_equal(axis, [0.0, 1.0, 0.0]):
-        return ((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c))
-    x, y, w = (float(v) for v in axis)
-    k = 1.0 - c
-    return (
-        (c + x * x * k, x * y * k - w * s, x * w * k + y * s),
-        (y * x * k + w * s, c + y * y * k, y * w * k - x * s),
-        (w * x * k - y * s, w * y * k + x * s, c + w * w * k),
-    )
+    return ((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c))
 
 
 # Per-joint constants of both legs, (6, 2, 3): joint axis, offset from the previous centre, and

@@ -458,8 +458,7 @@ def _run_separate(state, key, fn, lower, upper, config, generations, ref_point, 
         state, metrics = _survival_jit(state, children, Fc, vc, config, ref_point, sharding)
         history.append(metrics)
     if not history:  # what the scan returns for zero generations (shapes only: no compile)
-        N, d = state.X.shape
-        dt = state.X.dtype
+        d, dt = state.X.shape[1], state.X.dtype
         scored = [jax.ShapeDtypeStruct(s, dt) for s in ((rows, d), (rows, state.F.shape[1]))]
         scored.append(jax.ShapeDtypeStruct((rows,), dt))
         survive = lambda *a: _survival(*a, config, ref_point, sharding)
