@@ -4,6 +4,7 @@ NumPy reference, side by side in one run, for batch sizes from 1 up to --max-bat
     python benchmarks/bench_evaluate.py                      # CPU: batches 1 .. 4096
     python benchmarks/bench_evaluate.py --max-batch 65536    # on a GPU (--threads 9: compile
                                                              # all sizes at once)
+    [--batches 1024 65536] [--chain-unroll full|N]  [--name NAME --out-dir DIR]
 
 Also counts the work of one gait evaluation (XLA's FLOP count of the program before
 optimisation, the joint loop unrolled) and reports the achieved FLOP rate. Writes
@@ -42,7 +43,7 @@ def _batch_fn(x):
 
 def _cost(stage) -> dict:
     ca = stage.cost_analysis()
-    ca = ca[0] if isinstance(ca, list) else ca
+    ca = (ca[0] if isinstance(ca, list) else ca) or {}  # None where a backend counts nothing
     return {
         "flops": float(ca.get("flops", 0.0)),
         "transcendentals": float(ca.get("transcendentals", 0.0)),
@@ -61,7 +62,9 @@ def _work_per_gait() -> dict:
     kinematics._CHAIN_UNROLL = True
     try:
         jax.clear_caches()
-        cost = _cost(jax.jit(_batch_fn).lower(jnp.asarray(_population(1))))
+        # Lowered for the CPU: some GPU backends count nothing before optimisation.
+        x = jax.device_put(_population(1), jax.devices("cpu")[0])
+        cost = _cost(jax.jit(_batch_fn).lower(x))
     finally:
         kinematics._CHAIN_UNROLL = saved
         jax.clear_caches()
@@ -75,7 +78,24 @@ def main(argv=None) -> int:
     ap.add_argument("--ref-gaits", type=int, default=20, help="gaits timed for the reference")
     ap.add_argument("--loop-gaits", type=int, default=20, help="gaits timed in the Python loop")
     ap.add_argument("--threads", type=int, default=1, help="compile the batch sizes concurrently")
+    ap.add_argument("--batches", type=int, nargs="+", default=None, help="sizes to time")
+    ap.add_argument(
+        "--chain-unroll",
+        default=None,
+        help="the joint loop's lax.scan unroll: 'full', or a count (default: the library's)",
+    )
+    ap.add_argument("--name", default=None, help="record name (default evaluate_<platform>)")
+    ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
     args = ap.parse_args(argv)
+    from naogait_jax import kinematics
+
+    if args.chain_unroll is not None:
+        if args.chain_unroll == "full":
+            kinematics._CHAIN_UNROLL = True
+        elif args.chain_unroll.isdigit() and int(args.chain_unroll) >= 1:
+            kinematics._CHAIN_UNROLL = int(args.chain_unroll)
+        else:
+            ap.error(f"--chain-unroll must be 'full' or a count >= 1, got {args.chain_unroll!r}")
     env = print_environment()
     rows = []
 
@@ -104,15 +124,18 @@ def main(argv=None) -> int:
         " transcendentals (XLA's count before optimisation)"
     )
 
-    sizes = [b for b in (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536) if b <= args.max_batch]
+    sizes = args.batches or (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536)
+    sizes = [b for b in sizes if b <= args.max_batch]
     record = {
         "env": env,
         "config": DEFAULT_CONFIG.to_dict(),
+        "chain_unroll": kinematics._CHAIN_UNROLL,
         "work_per_gait": work,
         "reference_s_per_gait": ref_s,
         "python_loop_s_per_gait": loop_s,
         "batches": rows,
     }
+    out_dir = Path(args.out_dir) if args.out_dir else None
     xs = {b: jnp.asarray(_population(b)) for b in sizes}
     if args.threads > 1:  # compile every size at once (compile times overlap, reported each)
         with ThreadPoolExecutor(max_workers=args.threads) as ex:
@@ -145,7 +168,8 @@ def main(argv=None) -> int:
             f"  (compile {compile_s:.1f} s)",
             flush=True,
         )
-        path = write_record(f"evaluate_{env['platform']}", record)  # a crash keeps the rest
+        name = args.name or f"evaluate_{env['platform']}"
+        path = write_record(name, record, out_dir)  # a crash keeps the rest
     print(f"wrote {path}")
     return 0
 

@@ -880,23 +880,24 @@ def _record_refinement(rec: RunRecord, before, metrics) -> None:
     )
 
 
-def _precompile_run(settings: RunSettings, lower, upper, key, devices=None):
-    """Start compiling NSGA-II's generation programs (variation and survival; the gait
-    evaluation they call between them is the initial population's program, compiling in the
-    main thread meanwhile) in a thread: XLA compiles a program on one core. The programs land
-    in the persistent cache, where the first generation finds them; so this is only worth it
-    with the cache on. Uses nsga2's private jitted parts: skipped if they are not there.
-    Returns the thread (join it before the first chunk) or None."""
+def _precompile_run(settings: RunSettings, lower, upper, k_init, key, devices=None):
+    """Start compiling NSGA-II's small programs (the initial population's sampling and sort,
+    each generation's variation and survival; the gait evaluation they call between them
+    compiles in the main thread meanwhile) in a thread, off the main thread's path. The
+    programs land in the persistent cache, where their first call finds them; so this is only
+    worth it with the cache on. Uses nsga2's private jitted parts: skipped if they are not
+    there. Returns the thread (join it before the first chunk) or None."""
     import threading
 
     import jax
     import jax.numpy as jnp
 
     nsga2 = importlib.import_module("naogait_jax.nsga2")  # the module, not ng.nsga2
-    parts = [getattr(nsga2, n, None) for n in ("_variation_jit", "_survival_jit", "_eval_rows")]
+    names = ("_init_population_jit", "_init_sort_jit", "_variation_jit", "_survival_jit")
+    parts = [getattr(nsga2, n, None) for n in (*names, "_eval_rows")]
     if any(p is None for p in parts) or not hasattr(nsga2, "NSGA2State"):
         return None
-    variation, survival, eval_rows = parts
+    init_population, init_sort, variation, survival, eval_rows = parts
     from naogait_jax import sharding as shd
 
     dt = jnp.result_type(float)
@@ -918,8 +919,13 @@ def _precompile_run(settings: RunSettings, lower, upper, key, devices=None):
     children = jax.ShapeDtypeStruct((rows, d), dt)
     scores = (jax.ShapeDtypeStruct((rows, 3), dt), jax.ShapeDtypeStruct((rows,), dt))
 
+    cfg = settings.nsga2
+
     def work():
         try:
+            init_population.lower(k_init, lower, upper, N, rows).compile()
+            sort_args = (N, cfg.sort_unroll, cfg.sort_rows_per_pass, sharding)
+            init_sort.lower(sds((rows, d), dt), *scores, *sort_args).compile()
             variation.lower(key, state, lower, upper, settings.nsga2, rows).compile()
             survival.lower(state, children, *scores, settings.nsga2, ref, sharding).compile()
         except Exception:  # an optimisation only: the first generation compiles them otherwise
@@ -930,6 +936,20 @@ def _precompile_run(settings: RunSettings, lower, upper, key, devices=None):
     return th
 
 
+def _import_in_background(name: str) -> None:
+    """Import module ``name`` in a daemon thread (Python's import lock makes a later import of
+    it in the main thread wait for this one, never import it twice); failures are silent."""
+    import threading
+
+    def work():
+        try:
+            importlib.import_module(name)
+        except Exception:  # an optimisation only: the import is made again where it is needed
+            pass
+
+    threading.Thread(target=work, name=f"preload-{name}", daemon=True).start()
+
+
 def run_ga(
     settings: RunSettings,
     out: Path,
@@ -938,12 +958,16 @@ def run_ga(
     stop_after: int | None,
     precompile: bool = False,
     devices: list | None = None,
+    preload: tuple[str, ...] = (),
 ) -> RunRecord:
     """NSGA-II (and its refinement variants) in checkpointed chunks; returns the record.
 
-    precompile: compile the chunk program and the results' report program in background
-    threads while the initial population compiles (needs the persistent cache).
+    precompile: compile the generation programs in a background thread while the initial
+    population compiles, and the results' report program while the generations run (needs the
+    persistent cache).
     devices: spread the population over these devices (None or one: not sharded).
+    preload: modules to import in a background thread while the generations run (the plots'
+    matplotlib takes a second or two to import).
     Raises KeyboardInterrupt with ``rec`` attached (``exc.record``) so the caller can write the
     last finished chunk's results.
     """
@@ -971,12 +995,8 @@ def run_ga(
                 chunk = settings.hybrid.grad_every
             else:
                 chunk = _choose_chunk(G, min(settings.chunk, settings.checkpoint_every))
-            if precompile:
-                from naogait_jax import io
-
-                io.precompile_report(settings.gait)
-                if G > 0:
-                    pre = _precompile_run(settings, lower, upper, k_run, devices)
+            if precompile and G > 0:
+                pre = _precompile_run(settings, lower, upper, k_init, k_run, devices)
             if not quiet:
                 print(
                     f"[{PROG}] compiling the gait evaluation (cached for later runs) ...",
@@ -990,6 +1010,14 @@ def run_ga(
             save_checkpoint(out, settings, rec)
         else:
             rec.state = place_state(rec.state, devices)
+        if precompile:
+            # Now, not earlier: the generations run on one core and the report compiles on
+            # another; beside the evaluation's compile the two would share the cores.
+            from naogait_jax import io
+
+            io.precompile_report(settings.gait)
+        for name in preload:
+            _import_in_background(name)
         rec.n_devices = 1 if devices is None else len(devices)
         if settings.algo != "hybrid" and (G - rec.generation) % rec.chunk:
             rec.chunk = _choose_chunk(G - rec.generation, rec.chunk)  # --gens was extended
@@ -1497,6 +1525,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 args.stop_after_gens,
                 precompile=cache is not None,
                 devices=devices,
+                preload=() if args.no_plots else ("naogait_jax.plots",),
             )
         else:
             rec = run_es_baseline(settings, args.quiet)

@@ -305,22 +305,30 @@ def _report_impl(x, times, config):
     return ev, plan, {"q": ws.q[K:], "hip": ws.hip[K:], "ankles": ws.ankles[K:]}
 
 
+# The report program runs twice a results folder, but compiles as long as the optimiser's whole
+# evaluation: compiled without XLA's backend optimisations it compiles in half the time (8.4 ->
+# 4.3 s on 2 cores) and still runs in ~10 ms. Its scores match the optimised program's to float
+# rounding (test_report_matches_evaluate).
+REPORT_COMPILER_OPTIONS = {
+    "xla_backend_optimization_level": 0,
+    "xla_llvm_disable_expensive_passes": True,
+}
+
+
 @functools.lru_cache(maxsize=1)
 def _report_jit():
     import jax
 
-    return jax.jit(_report_impl, static_argnames=("config",))
+    return jax.jit(
+        _report_impl, static_argnames=("config",), compiler_options=REPORT_COMPILER_OPTIONS
+    )
 
 
 def rate_grid_length(T: float, config, rate_hz: float = CONTROL_RATE_HZ) -> int:
     """Samples of a walk of step period ``T`` [s] on a ``rate_hz`` grid, both ends included."""
-    t_end = (
-        config.start_duration
-        + config.n_steps * T
-        + (1.0 - config.double_support_fraction) * T
-        + config.stop_duration
-    )
-    return int(np.floor(t_end * rate_hz + 1e-9)) + 1
+    from naogait_jax.trajectory import walk_end_time
+
+    return int(np.floor(walk_end_time(T, config) * rate_hz + 1e-9)) + 1
 
 
 _PRECOMPILED: dict[tuple, Any] = {}
@@ -385,8 +393,7 @@ def gait_report(x: np.ndarray, config) -> dict[str, Any]:
 
     dt = jnp.result_type(float)
     x = np.asarray(x)
-    params = GaitParams.from_array(jnp.asarray(x, dt))
-    times = np.asarray(sample_rate_times(params, CONTROL_RATE_HZ, config))
+    times = sample_rate_times(GaitParams(*map(float, x)), CONTROL_RATE_HZ, config)
     n_max = max(rate_grid_length(max(float(PARAM_BOUNDS[1].T), float(x[0])), config), len(times))
     padded = np.concatenate([times, np.full(n_max - len(times), times[-1])])
     key, _, ts = _report_signature(config)

@@ -44,6 +44,13 @@ class Timeline(NamedTuple):
     share_t1: Array  # (n+2,) their ends [s]
 
 
+def walk_end_time(T: float, config: GaitConfig) -> float:
+    """End of the walk [s] of step period ``T`` [s], on the host (``timeline``'s ``t_end``)."""
+    T = max(float(T), T_MIN)
+    n, beta = config.n_steps, config.double_support_fraction
+    return config.start_duration + n * T + (1.0 - beta) * T + config.stop_duration
+
+
 def swing_is_right(config: GaitConfig) -> np.ndarray:
     """(n+1,) static: True where step k (k = 1..n+1) swings the right foot (odd k)."""
     k = np.arange(1, config.n_steps + 2)

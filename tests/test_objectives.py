@@ -78,6 +78,27 @@ def test_plan_matches_reference_in_float64():
             np.testing.assert_allclose(np.asarray(getattr(pl, key)), r[key], atol=tol, err_msg=key)
 
 
+def test_report_matches_evaluate():
+    """The results' report program, compiled without XLA's backend optimisations, scores a gait
+    as the optimiser's program does, and samples the walk at 100 Hz over its whole length."""
+    from naogait_jax import io
+    from naogait_jax.trajectory import walk_end_time
+
+    xs = np.concatenate([_reachable_gaits(2, seed=5), [[0.5, 0.3, 0.02, 0.2029, 0.1, 0.05]]])
+    ev = objectives.evaluate(GaitParams.from_array(jnp.asarray(xs, jnp.float32)), SMALL)
+    for i, x in enumerate(xs.astype(np.float32)):
+        rep = io.gait_report(x, SMALL)
+        np.testing.assert_allclose(rep["objectives"], np.asarray(ev.objectives[i]), rtol=1e-5)
+        assert rep["violation"] == pytest.approx(float(ev.violation[i]), rel=1e-5, abs=1e-7)
+        for name, value in rep["diagnostics"].items():
+            assert value == pytest.approx(float(ev.diagnostics[name][i]), rel=1e-5, abs=1e-7)
+        t = rep["traj"]["t"]
+        assert t[0] == 0.0 and 0.0 <= walk_end_time(float(x[0]), SMALL) - t[-1] < 0.01
+        np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-9)
+        assert rep["traj"]["q"].shape == (len(t), 12) and np.all(np.isfinite(rep["traj"]["q"]))
+    assert rep["violation"] > 0.0  # the last gait is out of reach
+
+
 def test_out_of_bounds_and_unreachable_are_flagged_not_nan():
     cases = {
         "bounds": GaitParams(T=1.4, H=-0.05, Z1=0.03, Z2=0.25, Y=0.2, Y1=0.09),
