@@ -236,11 +236,16 @@ def _check_pop_size(pop_size: Any) -> int:
 
 
 @functools.lru_cache(maxsize=256)
-def _fn_n_obj(fn: BatchFn, n: int, d: int, dtype: str) -> int:
+def _fn_n_obj(fn: BatchFn, n: int, d: int, dtype: str, separate: bool = False) -> int:
     """Check ``fn``'s output shapes on an (n, d) batch with ``jax.eval_shape`` (cached, so a
-    repeated call does not trace ``fn`` again); returns the number of objectives."""
+    repeated call does not trace ``fn`` again); returns the number of objectives.
+
+    separate: trace it as ``_evaluate_jit`` (``separate_fn``'s program) does, whose call then
+    finds the trace in jit's cache: a gait pipeline is traced once, not twice (a second or so).
+    """
+    sds = jax.ShapeDtypeStruct((n, d), jnp.dtype(dtype))
     try:
-        out = jax.eval_shape(fn, jax.ShapeDtypeStruct((n, d), jnp.dtype(dtype)))
+        out = _evaluate_jit.eval_shape(fn, sds, None) if separate else jax.eval_shape(fn, sds)
     except Exception as e:  # any tracing failure means fn cannot be used here
         raise ValueError(
             f"fn failed on an ({n}, {d}) {dtype} batch: {type(e).__name__}: {e}"
@@ -258,9 +263,12 @@ def _fn_n_obj(fn: BatchFn, n: int, d: int, dtype: str) -> int:
     return int(F.shape[1])
 
 
-def _check_fn(fn: BatchFn, pop_size: int, d: int, config: NSGA2Config, n_dev: int = 1) -> int:
+def _check_fn(
+    fn: BatchFn, pop_size: int, d: int, config: NSGA2Config, n_dev: int = 1, separate=False
+) -> int:
     """Check ``fn`` on the batches it will see (a device's share when sharded over ``n_dev``:
-    the same shapes as the run traces, so a jitted ``fn``'s traces are reused); returns m."""
+    the same shapes as the run traces, so a jitted ``fn``'s traces are reused); returns m.
+    separate: the run scores with ``separate_fn``, so ``fn`` sees (max(N, lam), d) alone."""
     if not callable(fn):
         raise ValueError(f"fn must be callable, got {type(fn).__name__}")
     dt = jnp.dtype(_float_dtype()).name
@@ -268,6 +276,8 @@ def _check_fn(fn: BatchFn, pop_size: int, d: int, config: NSGA2Config, n_dev: in
         hash(fn)
     except TypeError as e:
         raise ValueError("fn must be hashable (it is a static argument of jax.jit)") from e
+    if separate and n_dev == 1:
+        return _fn_n_obj(fn, _eval_rows(pop_size, config), d, dt, True)
     n = pop_size // n_dev
     m = _fn_n_obj(fn, n, d, dt)
     lam = -(-config.n_offspring(pop_size) // n_dev)  # padded to whole rows per device
@@ -504,7 +514,7 @@ def nsga2_init(
     _check_config(config)
     d = _check_bounds(lower, upper)
     sharding = _sharding_for(devices, pop_size)
-    _check_fn(fn, pop_size, d, config, shd.n_shards(sharding))
+    _check_fn(fn, pop_size, d, config, shd.n_shards(sharding), separate_fn)
     if separate_fn:
         rows = _eval_rows(pop_size, config)
         X = _init_population_jit(key, lower, upper, pop_size, rows)
@@ -597,7 +607,8 @@ def nsga2_run(
     d = _check_bounds(lower, upper)
     if state.X.shape[1] != d:
         raise ValueError(f"state has d = {state.X.shape[1]} variables, bounds have {d}")
-    _check_fn(fn, state.X.shape[0], d, config, shd.n_shards(shd.sharding_of(state.X)))
+    n_dev = shd.n_shards(shd.sharding_of(state.X))
+    _check_fn(fn, state.X.shape[0], d, config, n_dev, separate_fn)
     dt = _float_dtype()
     if ref_point is not None:
         ref_point = jnp.asarray(ref_point, dt)
