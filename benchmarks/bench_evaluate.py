@@ -82,7 +82,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--chain-unroll",
         default=None,
-        help="the joint loop's lax.scan unroll: 'full', or a count (default: the library's)",
+        help="the joint loop's lax.scan unroll: 'full' or a count (default: the library's, "
+        "rolled on the CPU and unrolled on a GPU)",
     )
     ap.add_argument("--name", default=None, help="record name (default evaluate_<platform>)")
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
@@ -129,7 +130,7 @@ def main(argv=None) -> int:
     record = {
         "env": env,
         "config": DEFAULT_CONFIG.to_dict(),
-        "chain_unroll": kinematics._CHAIN_UNROLL,
+        "chain_unroll": kinematics._chain_unroll(),
         "work_per_gait": work,
         "reference_s_per_gait": ref_s,
         "python_loop_s_per_gait": loop_s,

@@ -1011,8 +1011,8 @@ def run_ga(
         else:
             rec.state = place_state(rec.state, devices)
         if precompile:
-            # Now, not earlier: the generations run on one core and the report compiles on
-            # another; beside the evaluation's compile the two would share the cores.
+            # Now, not earlier: beside the evaluation's compile it delayed the first generation;
+            # beside the generations it shares the cores with them, and is done before they are.
             from naogait_jax import io
 
             io.precompile_report(settings.gait)

@@ -342,9 +342,18 @@ def _joint_step(state, axis, offset, c_local, q, qd, qdd):
 
 
 # `lax.scan`'s unroll for `chain_motion`'s joint loop (a tuning knob: clear JAX's caches after
-# changing it). Rolled, XLA computes each link once; unrolled, it fuses the chain into its
-# consumers and recomputes it there: on the CPU 3-4x the FLOPs and 3x the compile time.
-_CHAIN_UNROLL: bool | int = 1
+# changing it; None picks by the default backend at trace time). Rolled, XLA computes each link
+# once; unrolled, it fuses the chain into its consumers and recomputes it there. On the CPU that
+# is 3-4x the FLOPs and 3x the compile time, so the CPU keeps the loop; on an H100 unrolled
+# runs 1.26x faster from 16,384 gaits (766,000 vs 609,000 gaits/s at 65,536, BENCHMARKS.md),
+# where the loop's stored outputs and carry copies cost more than the recomputation.
+_CHAIN_UNROLL: bool | int | None = None
+
+
+def _chain_unroll() -> bool | int:
+    if _CHAIN_UNROLL is not None:
+        return _CHAIN_UNROLL
+    return 1 if jax.default_backend() == "cpu" else True
 
 
 def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_consts=None):
@@ -357,9 +366,10 @@ def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_cons
 
     Both legs advance together through a `lax.scan` over their six joints. On the CPU the loop
     is what makes XLA compute each link once: unrolled, XLA fuses the whole chain into every
-    consumer (each of twelve torques, say) and recomputes it there (see _CHAIN_UNROLL). Inside
-    the loop every value is a separate scalar, i.e. one contiguous array under vmap, so each
-    step is a few wide loops.
+    consumer (each of twelve torques, say) and recomputes it there; on a GPU that recomputation
+    is cheaper than storing the loop's outputs, so there it is unrolled (see _CHAIN_UNROLL).
+    Every value is a separate scalar, i.e. one contiguous array under vmap, so each step is a
+    few wide loops.
     """
     dtype = jnp.result_type(q12, qd12, qdd12, torso_pos, float)
     cast = lambda x: jnp.asarray(x, dtype)
@@ -387,7 +397,7 @@ def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_cons
         return tuple(new), tuple(outs)
 
     _, ((left, left_extra), (right, right_extra)) = jax.lax.scan(
-        joint, (start, start), xs, unroll=_CHAIN_UNROLL
+        joint, (start, start), xs, unroll=_chain_unroll()
     )
     if link_fn is None:
         return left, right

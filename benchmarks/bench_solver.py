@@ -1,0 +1,136 @@
+"""Benchmark: how coarse a Newton solver the dynamic verification can take.
+
+The model file's solver (8 Newton iterations, 16 line-search iterations) against coarser
+settings, on the same gaits: each setting simulates every gait's whole walk (`ng.simulate`, 10
+steady steps) and its verification metrics are compared with the model's setting, gait by gait.
+Fewer iterations make MJX rollouts faster (`bench_rollout.py --iterations N --ls-iterations M`
+times them); this says what that costs in the answers.
+
+Gaits: `--n` rows spread over a results folder's `pareto.csv` (`--pareto FILE`; default
+`benchmarks/data/pareto_run_ga_pop100.csv`, the 96-gait Pareto set of the main job
+`python scripts/run_ga.py --pop 100`, seed 0: the gaits a user verifies). Random in-bounds gaits
+would not do: few of them are feasible.
+Reported per setting: how many gaits fell, in how many the fall verdict differs from the
+model's setting, and for each metric the largest absolute and the median relative difference
+over the gaits that stood in both. Run:
+  python benchmarks/bench_solver.py [--backend native|mjx] [--n 24] [--pareto FILE]
+      [--settings 8/16 4/8 2/4 1/4]
+Writes benchmarks/results/<--name, default solver_<backend>>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+from _timing import print_environment, write_record  # noqa: E402
+
+DEFAULT_PARETO = Path(__file__).resolve().parent / "data" / "pareto_run_ga_pop100.csv"
+METRICS = (
+    "forward_speed",
+    "joint_rmse",
+    "cop_rmse",
+    "slip",
+    "peak_torque_ratio",
+    "energy",
+    "max_tilt",
+)
+
+
+def _setting(text: str) -> tuple[int, int]:
+    try:
+        it, ls = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a setting is ITERATIONS/LS_ITERATIONS, got {text!r}")
+    if it < 1 or ls < 1:
+        raise argparse.ArgumentTypeError(f"iterations must be >= 1, got {text!r}")
+    return it, ls
+
+
+def pareto_gaits(path: Path, n: int) -> np.ndarray:
+    """(n, 6) [SI] gaits spread evenly over the rows of a results folder's pareto.csv."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))[1:]
+    if not rows:
+        raise SystemExit(f"{path}: no gaits")
+    X = np.array([[float(v) for v in r[:6]] for r in rows])
+    return X[np.unique(np.linspace(0, len(X) - 1, min(n, len(X))).round().astype(int))]
+
+
+def compare(m, base) -> dict:
+    """Differences of SimMetrics ``m`` from ``base`` (gait by gait)."""
+    stood = ~(np.asarray(m.fell) | np.asarray(base.fell))
+    out = {
+        "fell": int(np.sum(m.fell)),
+        "fall_verdict_differs": int(np.sum(np.asarray(m.fell) != np.asarray(base.fell))),
+        "stood_in_both": int(stood.sum()),
+    }
+    for f in METRICS:
+        a = np.asarray(getattr(m, f), float)[stood]
+        b = np.asarray(getattr(base, f), float)[stood]
+        d = np.abs(a - b)
+        out[f] = {
+            "max_abs": float(d.max()) if d.size else 0.0,
+            "median_rel": float(np.median(d / np.maximum(np.abs(b), 1e-12))) if d.size else 0.0,
+        }
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--backend", choices=("native", "mjx"), default="native")
+    ap.add_argument("--n", type=int, default=24, help="gaits")
+    ap.add_argument("--pareto", type=Path, default=DEFAULT_PARETO, help="a pareto.csv")
+    ap.add_argument(
+        "--settings",
+        type=_setting,
+        nargs="+",
+        default=[(8, 16), (4, 8), (2, 4), (1, 4)],
+        help="ITERATIONS/LS_ITERATIONS; the first is the baseline (the model file's: 8/16)",
+    )
+    ap.add_argument("--name", default=None)
+    ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
+    args = ap.parse_args(argv)
+    if args.n < 1:
+        ap.error("--n must be >= 1")
+    if not args.pareto.is_file():
+        ap.error(f"--pareto: no such file: {args.pareto}")
+
+    from naogait_jax.params import GaitParams
+    from naogait_jax.sim import simulate
+
+    env = print_environment()
+    X = pareto_gaits(args.pareto, args.n)
+    p = GaitParams(*X.T)
+    print(f"{len(X)} gaits from {args.pareto}")
+    record = {"env": env, "args": {**vars(args), "pareto": str(args.pareto)}, "gaits": X}
+    runs = {}
+    for it, ls in args.settings:
+        t0 = time.perf_counter()
+        runs[(it, ls)] = simulate(p, backend=args.backend, iterations=it, ls_iterations=ls)
+        wall = time.perf_counter() - t0
+        print(f"{it}/{ls}: {wall:.1f} s (compile included), {int(runs[(it, ls)].fell.sum())} fell")
+    base = runs[args.settings[0]]
+    record["settings"] = []
+    for (it, ls), m in runs.items():
+        c = compare(m, base)
+        record["settings"].append({"iterations": it, "ls_iterations": ls, **c})
+        worst = ", ".join(f"{f} {c[f]['median_rel']:.2%}" for f in ("forward_speed", "cop_rmse"))
+        print(
+            f"{it:2d}/{ls:<2d} fell {c['fell']:3d}  verdict differs {c['fall_verdict_differs']:3d}"
+            f"  median relative difference: {worst}, energy {c['energy']['median_rel']:.2%}"
+        )
+    name = args.name or f"solver_{args.backend}"
+    path = write_record(name, record, Path(args.out_dir) if args.out_dir else None)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
