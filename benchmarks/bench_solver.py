@@ -47,7 +47,8 @@ def _setting(text: str) -> tuple[int, int]:
     try:
         it, ls = (int(v) for v in text.split("/"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"a setting is ITERATIONS/LS_ITERATIONS, got {text!r}")
+        msg = f"a setting is ITERATIONS/LS_ITERATIONS, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
     if it < 1 or ls < 1:
         raise argparse.ArgumentTypeError(f"iterations must be >= 1, got {text!r}")
     return it, ls
