@@ -175,6 +175,16 @@ def test_verify_cli_bad_folder(tmp_path) -> None:
     assert res.stderr.strip().count("\n") == 0 and "not found" in res.stderr
 
 
+def test_verify_cli_bad_solver_settings(tmp_path, capsys) -> None:
+    from naogait_jax import verify
+
+    for bad in (["--iterations", "0"], ["--ls-iterations", "-1"]):
+        with pytest.raises(SystemExit) as e:
+            verify.main([str(tmp_path), *bad])
+        assert e.value.code == 2
+        assert "must be >= 1" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_verify_results_end_to_end(tmp_path, native) -> None:
     from naogait_jax import verify
