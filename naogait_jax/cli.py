@@ -926,8 +926,8 @@ def _precompile_run(settings: RunSettings, lower, upper, k_init, key, devices=No
             init_population.lower(k_init, lower, upper, N, rows).compile()
             sort_args = (N, cfg.sort_unroll, cfg.sort_rows_per_pass, sharding)
             init_sort.lower(sds((rows, d), dt), *scores, *sort_args).compile()
-            variation.lower(key, state, lower, upper, settings.nsga2, rows).compile()
-            survival.lower(state, children, *scores, settings.nsga2, ref, sharding).compile()
+            variation.lower(key, state, lower, upper, cfg, rows).compile()
+            survival.lower(state, children, *scores, cfg, ref, sharding).compile()
         except Exception:  # an optimisation only: the first generation compiles them otherwise
             pass
 

@@ -325,10 +325,11 @@ def _report_jit():
 
 
 def rate_grid_length(T: float, config, rate_hz: float = CONTROL_RATE_HZ) -> int:
-    """Samples of a walk of step period ``T`` [s] on a ``rate_hz`` grid, both ends included."""
-    from naogait_jax.trajectory import walk_end_time
+    """Samples of a walk of step period ``T`` [s] on a ``rate_hz`` grid, both ends included
+    (``trajectory.rate_grid_length``, imported here on first use: this module loads no JAX)."""
+    from naogait_jax import trajectory
 
-    return int(np.floor(walk_end_time(T, config) * rate_hz + 1e-9)) + 1
+    return trajectory.rate_grid_length(T, config, rate_hz)
 
 
 _PRECOMPILED: dict[tuple, Any] = {}

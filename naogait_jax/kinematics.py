@@ -345,7 +345,7 @@ def _joint_step(state, axis, offset, c_local, q, qd, qdd):
 # changing it; None picks by the default backend at trace time). Rolled, XLA computes each link
 # once; unrolled, it fuses the chain into its consumers and recomputes it there. On the CPU that
 # is 3-4x the FLOPs and 3x the compile time, so the CPU keeps the loop; on an H100 unrolled
-# runs 1.26x faster from 16,384 gaits (766,000 vs 609,000 gaits/s at 65,536, BENCHMARKS.md),
+# runs 1.26-1.32x faster from 16,384 gaits (766,000 vs 609,000 gaits/s at 65,536; BENCHMARKS.md),
 # where the loop's stored outputs and carry copies cost more than the recomputation.
 _CHAIN_UNROLL: bool | int | None = None
 

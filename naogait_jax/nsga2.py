@@ -264,7 +264,7 @@ def _fn_n_obj(fn: BatchFn, n: int, d: int, dtype: str, separate: bool = False) -
 
 
 def _check_fn(
-    fn: BatchFn, pop_size: int, d: int, config: NSGA2Config, n_dev: int = 1, separate=False
+    fn: BatchFn, pop_size: int, d: int, config: NSGA2Config, n_dev: int = 1, separate: bool = False
 ) -> int:
     """Check ``fn`` on the batches it will see (a device's share when sharded over ``n_dev``:
     the same shapes as the run traces, so a jitted ``fn``'s traces are reused); returns m.

@@ -24,10 +24,10 @@ from naogait_jax.trajectory import (
     contacts,
     hip_position,
     load_share,
+    rate_grid_length,
     sample_times,
     steady_mask,
     timeline,
-    walk_end_time,
 )
 from naogait_jax.zmp import multibody_zmp_tuples, sole_center_xy, support_signed_distance
 
@@ -201,5 +201,4 @@ def plan_gait(
 def sample_rate_times(params: GaitParams, rate_hz: float, config: GaitConfig = DEFAULT_CONFIG):
     """Times [s] of a uniform grid at `rate_hz` over one gait's whole walk (host NumPy array;
     host arithmetic only, so no JAX op is dispatched, nor compiled on a first call)."""
-    n = int(np.floor(walk_end_time(float(params.T), config) * rate_hz + 1e-9)) + 1
-    return np.arange(n) / rate_hz
+    return np.arange(rate_grid_length(float(params.T), config, rate_hz)) / rate_hz

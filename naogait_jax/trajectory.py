@@ -51,6 +51,11 @@ def walk_end_time(T: float, config: GaitConfig) -> float:
     return config.start_duration + n * T + (1.0 - beta) * T + config.stop_duration
 
 
+def rate_grid_length(T: float, config: GaitConfig, rate_hz: float = robot.CONTROL_RATE_HZ) -> int:
+    """Samples of a walk of step period ``T`` [s] on a ``rate_hz`` grid, both ends included."""
+    return int(np.floor(walk_end_time(T, config) * rate_hz + 1e-9)) + 1
+
+
 def swing_is_right(config: GaitConfig) -> np.ndarray:
     """(n+1,) static: True where step k (k = 1..n+1) swings the right foot (odd k)."""
     k = np.arange(1, config.n_steps + 2)
