@@ -11,7 +11,8 @@ as in a walk. `--nstep` physics steps per rollout (default 500 = 1 s at 2 ms).
 
 steps/s = batch x nstep / median wall time. Run:
   python benchmarks/bench_rollout.py [--max-batch 64] [--nstep 500] [--threads 2]
-      [--iterations N --ls-iterations M]   (solver settings other than the model file's)
+      [--iterations N --ls-iterations M --tolerance TOL]   (solver settings other than the
+      model file's)
 Writes benchmarks/results/<--name, default rollout_<platform>>.json.
 """
 
@@ -155,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
         help="also time sim.simulate() end to end (plan + rollout + metrics) for N random gaits",
     )
     ap.add_argument("--iterations", type=int, default=None, help="Newton iterations (model's: 8)")
-    ap.add_argument("--ls-iterations", type=int, default=None, help="line search (model's: 16)")
+    ap.add_argument("--ls-iterations", type=int, default=None, help="line search (model's: 4)")
+    ap.add_argument("--tolerance", type=float, default=None, help="solver tolerance")
     ap.add_argument("--name", default=None)
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
     args = ap.parse_args(argv)
@@ -164,10 +166,13 @@ def main(argv: list[str] | None = None) -> int:
 
     env = print_environment()
     env["mujoco"] = mujoco.__version__
-    m = sim_model(iterations=args.iterations, ls_iterations=args.ls_iterations)
+    m = sim_model(
+        iterations=args.iterations, ls_iterations=args.ls_iterations, tolerance=args.tolerance
+    )
     print(
         f"model: nq {m.nq} nv {m.nv} nu {m.nu} nsensordata {m.nsensordata}; timestep "
-        f"{m.opt.timestep} s, Newton {m.opt.iterations} it / {m.opt.ls_iterations} ls; "
+        f"{m.opt.timestep} s, Newton {m.opt.iterations} it / {m.opt.ls_iterations} ls, "
+        f"tolerance {m.opt.tolerance:g}; "
         f"nstep {args.nstep}"
     )
     record: dict = {"env": env, "args": vars(args), "native": [], "mjx": [], "mjx_cpu": []}

@@ -1,20 +1,21 @@
 """Benchmark: how coarse a Newton solver the dynamic verification can take.
 
-The model file's solver (8 Newton iterations, 16 line-search iterations) against coarser
-settings, on the same gaits: each setting simulates every gait's whole walk (`ng.simulate`, 10
-steady steps) and its verification metrics are compared with the model's setting, gait by gait.
-Fewer iterations make MJX rollouts faster (`bench_rollout.py --iterations N --ls-iterations M`
-times them); this says what that costs in the answers.
+Solver settings against a baseline (the first; default 8 Newton iterations and 16 line-search
+iterations, finer than the model file's 8 / 4), on the same gaits: each setting simulates every
+gait's whole walk (`ng.simulate`, 10 steady steps) and its verification metrics are compared
+with the baseline's, gait by gait. Fewer iterations make MJX rollouts faster
+(`bench_rollout.py --iterations N --ls-iterations M` times them); this says what that costs in
+the answers.
 
 Gaits: `--n` rows spread over a results folder's `pareto.csv` (`--pareto FILE`; default
 `benchmarks/data/pareto_run_ga_pop100.csv`, the 96-gait Pareto set of the main job
 `python scripts/run_ga.py --pop 100`, seed 0: the gaits a user verifies). Random in-bounds gaits
 would not do: few of them are feasible.
 Reported per setting: how many gaits fell, in how many the fall verdict differs from the
-model's setting, and for each metric the largest absolute and the median relative difference
+baseline, and for each metric the largest absolute and the median relative difference
 over the gaits that stood in both. Run:
   python benchmarks/bench_solver.py [--backend native|mjx] [--n 24] [--pareto FILE]
-      [--settings 8/16 4/8 2/4 1/4]
+      [--settings 8/16 8/4 4/4 2/4 1/4 8/4/1e-6]   (ITERATIONS/LS_ITERATIONS[/TOLERANCE])
 Writes benchmarks/results/<--name, default solver_<backend>>.json.
 """
 
@@ -43,15 +44,26 @@ METRICS = (
 )
 
 
-def _setting(text: str) -> tuple[int, int]:
+def _setting(text: str) -> tuple[int, int, float | None]:
+    parts = text.split("/")
     try:
-        it, ls = (int(v) for v in text.split("/"))
+        if len(parts) not in (2, 3):
+            raise ValueError
+        it, ls = int(parts[0]), int(parts[1])
+        tol = float(parts[2]) if len(parts) == 3 else None
     except ValueError:
-        msg = f"a setting is ITERATIONS/LS_ITERATIONS, got {text!r}"
+        msg = f"a setting is ITERATIONS/LS_ITERATIONS[/TOLERANCE], got {text!r}"
         raise argparse.ArgumentTypeError(msg) from None
     if it < 1 or ls < 1:
         raise argparse.ArgumentTypeError(f"iterations must be >= 1, got {text!r}")
-    return it, ls
+    if tol is not None and not tol > 0:
+        raise argparse.ArgumentTypeError(f"the tolerance must be > 0, got {text!r}")
+    return it, ls, tol
+
+
+def _label(setting: tuple[int, int, float | None]) -> str:
+    it, ls, tol = setting
+    return f"{it}/{ls}" + ("" if tol is None else f"/{tol:g}")
 
 
 def pareto_gaits(path: Path, n: int) -> np.ndarray:
@@ -92,8 +104,9 @@ def main(argv: list[str] | None = None) -> int:
         "--settings",
         type=_setting,
         nargs="+",
-        default=[(8, 16), (4, 8), (2, 4), (1, 4)],
-        help="ITERATIONS/LS_ITERATIONS; the first is the baseline (the model file's: 8/16)",
+        default=[(8, 16, None), (8, 4, None), (4, 4, None), (2, 4, None), (1, 4, None)],
+        help="ITERATIONS/LS_ITERATIONS[/TOLERANCE] (tolerance default: the model file's); the "
+        "first is the baseline",
     )
     ap.add_argument("--name", default=None)
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
@@ -112,20 +125,25 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(X)} gaits from {args.pareto}")
     record = {"env": env, "args": {**vars(args), "pareto": str(args.pareto)}, "gaits": X}
     runs = {}
-    for it, ls in args.settings:
+    for setting in args.settings:
+        it, ls, tol = setting
         t0 = time.perf_counter()
-        runs[(it, ls)] = simulate(p, backend=args.backend, iterations=it, ls_iterations=ls)
+        runs[setting] = m = simulate(
+            p, backend=args.backend, iterations=it, ls_iterations=ls, tolerance=tol
+        )
         wall = time.perf_counter() - t0
-        print(f"{it}/{ls}: {wall:.1f} s (compile included), {int(runs[(it, ls)].fell.sum())} fell")
+        print(f"{_label(setting)}: {wall:.1f} s (compile included), {int(m.fell.sum())} fell")
     base = runs[args.settings[0]]
     record["settings"] = []
-    for (it, ls), m in runs.items():
+    for setting, m in runs.items():
+        it, ls, tol = setting
         c = compare(m, base)
-        record["settings"].append({"iterations": it, "ls_iterations": ls, **c})
+        record["settings"].append({"iterations": it, "ls_iterations": ls, "tolerance": tol, **c})
         worst = ", ".join(f"{f} {c[f]['median_rel']:.2%}" for f in ("forward_speed", "cop_rmse"))
         print(
-            f"{it:2d}/{ls:<2d} fell {c['fell']:3d}  verdict differs {c['fall_verdict_differs']:3d}"
-            f"  median relative difference: {worst}, energy {c['energy']['median_rel']:.2%}"
+            f"{_label(setting):>10s} fell {c['fell']:3d}  verdict differs "
+            f"{c['fall_verdict_differs']:3d}  median relative difference: {worst}, energy "
+            f"{c['energy']['median_rel']:.2%}"
         )
     name = args.name or f"solver_{args.backend}"
     path = write_record(name, record, Path(args.out_dir) if args.out_dir else None)

@@ -46,14 +46,14 @@
     option       timestep 0.002 s (5 steps per 10 ms NAO control cycle,
                  robot.CONTROL_RATE_HZ); integrator implicitfast (it integrates the joint
                  damping, large against the light links, implicitly); Newton solver,
-                 8 iterations, 16 line-search iterations
-                 (standing converges in 1-2; small fixed loops suit MJX); pyramidal cone,
-                 condim 3. All MJX-supported.
+                 8 iterations, 4 line-search iterations
+                 (standing converges in 1-2, a walk's line searches in 4; MJX runs the fixed
+                 loops whole); pyramidal cone, condim 3. All MJX-supported.
 -->
 <mujoco model="nao_lower">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
   <option timestep="0.002" integrator="implicitfast" solver="Newton" cone="pyramidal"
-          iterations="8" ls_iterations="16"/>
+          iterations="8" ls_iterations="4"/>
   <statistic center="0 0 0.25" extent="0.6"/>
 
   <visual>

@@ -68,8 +68,11 @@ TIMESTEP = 0.002
 SOLVER_ITERATIONS = 8
 """Newton iterations (standing converges in 1-2); MJX pays for the batch's maximum count."""
 
-SOLVER_LS_ITERATIONS = 16
-"""Line-search iterations per Newton step (MJX-friendly; MuJoCo's default is 50)."""
+SOLVER_LS_ITERATIONS = 4
+"""Line-search iterations per Newton step (MuJoCo's default is 50). The walks' line searches end
+within 4: native MuJoCo gives the same verification metrics as with 16 (96 Pareto gaits, largest
+difference 5 mJ of energy). Under vmap MJX runs every one of them for every batch member, so 16
+cost it a third of its speed (bench_solver.py, bench_rollout.py; BENCHMARKS.md)."""
 
 SOLE_THICKNESS = 0.012
 """Thickness of the sole box [m]; only its bottom face touches the floor (visual otherwise)."""
@@ -183,8 +186,8 @@ def _header() -> str:
                  robot.CONTROL_RATE_HZ); integrator implicitfast (it integrates the joint
                  damping, large against the light links, implicitly); Newton solver,
                  {SOLVER_ITERATIONS} iterations, {SOLVER_LS_ITERATIONS} line-search iterations
-                 (standing converges in 1-2; small fixed loops suit MJX); pyramidal cone,
-                 condim 3. All MJX-supported.
+                 (standing converges in 1-2, a walk's line searches in 4; MJX runs the fixed
+                 loops whole); pyramidal cone, condim 3. All MJX-supported.
 -->"""
 
 

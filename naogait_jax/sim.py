@@ -147,14 +147,16 @@ def sim_model(
     ls_iterations: int | None = None,
     kp_scale: float = 1.0,
     path: str | None = None,
+    tolerance: float | None = None,
 ) -> mujoco.MjModel:
     """The NAO model with the sensors the metrics read, and optional solver / gain overrides.
 
     Adds, per joint, an `actuatorfrc` sensor ("tau_<joint>"); per sole a `framepos` sensor
     ("<l|r>_sole_pos") and a `contact` sensor ("<l|r>_sole_contact": the CONTACT_SLOTS
     deepest sole-floor contacts, force in the contact frame and position). timestep [s],
-    iterations, ls_iterations: solver settings (default: the model file's); kp_scale scales every
-    position gain (for controller studies). Cached: equal arguments give the same object.
+    iterations, ls_iterations, tolerance: solver settings (default: the model file's); kp_scale
+    scales every position gain (for controller studies). Cached: equal arguments give the same
+    object.
     """
     spec = mujoco.MjSpec.from_file(str(path or nm.model_path()))
     for j in robot.JOINTS:
@@ -180,6 +182,8 @@ def sim_model(
         m.opt.iterations = iterations
     if ls_iterations is not None:
         m.opt.ls_iterations = ls_iterations
+    if tolerance is not None:
+        m.opt.tolerance = tolerance
     if kp_scale != 1.0:  # position actuator: gain kp, bias -kp q
         m.actuator_gainprm[:, 0] *= kp_scale
         m.actuator_biasprm[:, 1] *= kp_scale
@@ -607,7 +611,7 @@ def default_backend() -> str:
 
     Measured (benchmarks/bench_rollout.py, this model, 2-core Xeon): native mujoco.rollout with
     2 threads 42-49k physics steps/s at batch 1-256, MJX on the same CPU 3-10k (batch 1-64),
-    so native wins there by 4-15x; MJX on one H100 reaches 1.65M steps/s at batch 8192.
+    so native wins there by 4-15x; MJX on one H100 reaches 2.6M steps/s at batch 8192.
     """
     return "native" if jax.default_backend() == "cpu" else "mjx"
 
@@ -624,6 +628,7 @@ def simulate(
     timestep: float | None = None,
     iterations: int | None = None,
     ls_iterations: int | None = None,
+    tolerance: float | None = None,
     kp_scale: float = 1.0,
     nthread: int = 2,
     return_trace: bool = False,
@@ -643,8 +648,8 @@ def simulate(
       interpolation: "hold" (zero-order hold of the command at each tick) or "linear".
       settle_time: simulated time after the longest walk of the batch [s] (shorter walks hold
         their final pose from their end on).
-      timestep, iterations, ls_iterations: solver overrides (default: the model file's
-        0.002 s, 8 Newton iterations, 16 line-search iterations).
+      timestep, iterations, ls_iterations, tolerance: solver overrides (default: the model
+        file's; see `naogait_jax.model`).
       kp_scale: scale of every position gain (controller studies).
       nthread: threads of the native backend.
       return_trace: also return the per-tick `SimTrace`.
@@ -666,7 +671,7 @@ def simulate(
     if interpolation not in ("hold", "linear"):
         raise ValueError(f"interpolation must be 'hold' or 'linear', got {interpolation!r}")
     config = sim_config(config, steady_steps)
-    m = sim_model(timestep, iterations, ls_iterations, float(kp_scale))
+    m = sim_model(timestep, iterations, ls_iterations, float(kp_scale), tolerance=tolerance)
     lay = _layout(m)
     nsub_f = 1.0 / (control_rate * lay.dt)
     nsub = int(round(nsub_f))

@@ -403,7 +403,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--interpolation", choices=("hold", "linear"), default="hold")
     ap.add_argument("--timestep", type=float, default=None, help="physics timestep [s]")
     ap.add_argument("--iterations", type=int, default=None, help="Newton iterations (model: 8)")
-    ap.add_argument("--ls-iterations", type=int, default=None, help="line search (model: 16)")
+    ap.add_argument("--ls-iterations", type=int, default=None, help="line search (model: 4)")
+    ap.add_argument("--tolerance", type=float, default=None, help="solver tolerance (model: 1e-8)")
     args = ap.parse_args(argv)
     if args.steady_steps < 1 or (args.max_gaits is not None and args.max_gaits < 0):
         ap.error("--steady-steps must be >= 1 and --max-gaits >= 0")
@@ -411,7 +412,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--timestep must be positive")
     if any(v is not None and v < 1 for v in (args.iterations, args.ls_iterations)):
         ap.error("--iterations and --ls-iterations must be >= 1")
-    names = ("timestep", "iterations", "ls_iterations")
+    if args.tolerance is not None and not args.tolerance > 0:
+        ap.error("--tolerance must be positive")
+    names = ("timestep", "iterations", "ls_iterations", "tolerance")
     extra = {k: v for k in names if (v := getattr(args, k)) is not None}
     try:
         verify_results(

@@ -178,11 +178,22 @@ def test_verify_cli_bad_folder(tmp_path) -> None:
 def test_verify_cli_bad_solver_settings(tmp_path, capsys) -> None:
     from naogait_jax import verify
 
-    for bad in (["--iterations", "0"], ["--ls-iterations", "-1"]):
+    bad_args = (
+        (["--iterations", "0"], "must be >= 1"),
+        (["--ls-iterations", "-1"], "must be >= 1"),
+        (["--tolerance", "0"], "must be positive"),
+    )
+    for bad, says in bad_args:
         with pytest.raises(SystemExit) as e:
             verify.main([str(tmp_path), *bad])
         assert e.value.code == 2
-        assert "must be >= 1" in capsys.readouterr().err
+        assert says in capsys.readouterr().err
+
+
+def test_sim_model_solver_overrides() -> None:
+    m = sim.sim_model(iterations=3, ls_iterations=2, tolerance=1e-6)
+    assert (m.opt.iterations, m.opt.ls_iterations, m.opt.tolerance) == (3, 2, 1e-6)
+    assert sim.sim_model().opt.tolerance == nm.load_model().opt.tolerance
 
 
 @pytest.mark.slow
