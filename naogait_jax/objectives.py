@@ -116,14 +116,30 @@ CPU_CHUNK = 64  # gaits per vectorised chunk on the CPU: keeps a chunk's samples
 _evaluate_one_jit = jax.jit(evaluate_one, static_argnames=("config",))
 
 
+def _cpu_chunk(n: int) -> int | None:
+    """Gaits per vectorised chunk for n gaits on the CPU, None for one vmap of all n.
+
+    A chunk size that divides n (between CPU_CHUNK / 2 and CPU_CHUNK) leaves no remainder, whose
+    separate vmap would be a second copy of the pipeline to compile; above 2 CPU_CHUNK gaits
+    CPU_CHUNK is taken anyway.
+    """
+    if n <= CPU_CHUNK:
+        return None
+    for d in range(CPU_CHUNK, CPU_CHUNK // 2 - 1, -1):
+        if n % d == 0:
+            return d
+    return CPU_CHUNK if n > 2 * CPU_CHUNK else None
+
+
 def _evaluate_local(params: GaitParams, config: GaitConfig) -> Evaluation:
     """Scores of the (n,) population held on one device (traced; no jit of its own)."""
     one = lambda p: _evaluate_one_jit(p, config)
-    n = params.T.shape[0]
-    if jax.default_backend() == "cpu" and n > 2 * CPU_CHUNK:
+    chunk = _cpu_chunk(params.T.shape[0]) if jax.default_backend() == "cpu" else None
+    if chunk is not None:
         # On the CPU a whole large population in one vmap spills the caches (throughput falls
-        # by half from 64 to 4096 gaits); lax.map over vmapped chunks keeps the best rate.
-        return jax.lax.map(one, params, batch_size=CPU_CHUNK)
+        # by half from 64 to 4096 gaits, and the main job's 100 gaits run 12% faster as two
+        # chunks of 50); lax.map over vmapped chunks keeps the best rate.
+        return jax.lax.map(one, params, batch_size=chunk)
     return jax.vmap(one)(params)
 
 
