@@ -46,6 +46,28 @@ def test_population_shapes_finite_and_compiled_once():
     assert objectives._evaluate_batch._cache_size() == before
 
 
+def test_cpu_chunks_divide_the_population_and_score_alike():
+    c = objectives.CPU_CHUNK
+    for n in range(1, 5 * c):
+        k = objectives._cpu_chunk(n)
+        if k is None:
+            assert n <= 2 * c
+        else:
+            assert c // 2 <= k <= c and (n % k == 0 or n > 2 * c)
+    # 100 gaits: two chunks of 50 on the CPU, against one vmap of every gait (float32 sums over
+    # the samples, fused differently).
+    x = np.random.default_rng(3).uniform(LO, HI, size=(100, 6)).astype(np.float32)
+    p = GaitParams.from_array(x)
+    ev = objectives.evaluate(p, SMALL)
+    one = jax.jit(jax.vmap(lambda q: objectives.evaluate_one(q, SMALL)))(p)
+    np.testing.assert_allclose(ev.objectives, one.objectives, rtol=1e-4, atol=1e-6)
+    v, v1 = np.asarray(ev.violation), np.asarray(one.violation)
+    near = v1 < 10.0  # far-off gaits' violations (hundreds) are ill-conditioned in float32
+    assert near.sum() > 20
+    np.testing.assert_allclose(v[near], v1[near], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(v, v1, rtol=1e-2)
+
+
 def test_matches_reference_on_random_gaits():
     xs = _reachable_gaits(6, seed=1)
     ev = objectives.evaluate(GaitParams.from_array(jnp.asarray(xs, jnp.float32)), SMALL)
