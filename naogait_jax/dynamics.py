@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -23,6 +22,7 @@ from naogait_jax.kinematics import (
     chain_motion,
 )
 from naogait_jax.small_linalg import s_mul, t_add, t_cross, t_dot, t_mtv, t_mv, t_scale, t_sub
+from naogait_jax.zmp import zmp_sums_add
 
 Array = jnp.ndarray
 
@@ -99,44 +99,70 @@ _LINK_DIAGS = np.stack([robot.LINK_INERTIAS] * 2, axis=1)  # (6, 2, 3)
 
 class WalkDynamics(NamedTuple):
     """One instant of the planner: the 13 bodies' centres of mass and their accelerations
-    (BODY_NAMES order, 3-tuples of scalars [m], [m/s^2]) and the 12 joint torques [N m]."""
+    (BODY_NAMES order, 3-tuples of scalars [m], [m/s^2]), the 12 joint torques [N m] and the
+    multibody ZMP (x, y) [m] (`zmp.multibody_zmp` of those bodies)."""
 
     com: list
     com_acc: list
     tau: list
+    zmp: tuple
 
 
 def walk_dynamics(q12, qd12, qdd12, torso_pos, torso_acc, load_left, gravity: float = 9.81):
-    """`body_motion` and `joint_torques` in one pass, for the planner (one instant).
+    """`body_motion`, `joint_torques` and the multibody ZMP in one pass, for the planner.
 
-    Arguments as `kinematics.body_motion`, plus load_left () and gravity [m/s^2]. Each link's
-    wrench is computed inside the chain's loop (`kinematics.chain_motion`), so XLA computes it
-    once; only the sums over bodies are left outside. Returns `WalkDynamics`.
+    Arguments as `kinematics.body_motion`, plus load_left () and gravity [m/s^2]; one instant.
+    Returns `WalkDynamics`. Each link's wrench is computed inside the chain's loop
+    (`kinematics.chain_motion`), and so are the sums the torques and the ZMP need, so the loop
+    hands out three values a joint instead of every link's wrench and position:
+
+      tau_j = z_j . (L_m - s T_m) + u_j . (L_f - s T_f) - b_j,   u_j = p_j x z_j,
+      b_j = z_j . P_m,j + u_j . P_f,j,
+
+    which is `_torques`' sum rearranged: P_j sums the wrenches (F, M) of the leg's links above
+    joint j (its suffix from the foot is L - P_j), L is the leg's total, T the whole body's and
+    s the leg's share as the base (load_left for the left leg).
     """
     dtype = jnp.result_type(q12, qd12, qdd12, torso_pos, float)
     consts = (jnp.asarray(_LINK_MASSES, dtype), jnp.asarray(_LINK_DIAGS, dtype))
+    zero = jnp.zeros_like(jnp.asarray(q12, dtype)[0])
+    zero3 = (zero, zero, zero)
 
-    def link_wrench(mo, c):
-        diag = tuple(c[1][i] for i in range(3))
-        return _wrench(c[0], diag, mo.R, mo.com, mo.com_acc, mo.omega, mo.alpha, gravity)
+    def link(mo, c, acc):
+        mass, diag = c[0], tuple(c[1][i] for i in range(3))
+        f, m = _wrench(mass, diag, mo.R, mo.com, mo.com_acc, mo.omega, mo.alpha, gravity)
+        p_f, p_m, zmp_sums = acc
+        u = t_cross(mo.p, mo.z)
+        b = t_dot(mo.z, p_m) + t_dot(u, p_f)
+        zmp_sums = zmp_sums_add(zmp_sums, mass, mo.com, mo.com_acc, gravity)
+        return (u, b), (t_add(p_f, f), t_add(p_m, m), zmp_sums)
 
-    legs, wrenches = chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_wrench, consts)
+    legs, extras, totals = chain_motion(
+        q12, qd12, qdd12, torso_pos, torso_acc, link, consts, (zero3, zero3, zero3)
+    )
     torso_pos = tuple(jnp.asarray(torso_pos, dtype))
     torso_acc = tuple(jnp.asarray(torso_acc, dtype))
     com0 = t_add(torso_pos, tuple(float(x) for x in _BODY_COMS_LOCAL[0]))
     eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    zero = (0.0, 0.0, 0.0)
-    torso = (float(BODY_MASSES[0]), tuple(float(x) for x in _BODY_INERTIAS[0]))
-    f0, m0 = _wrench(*torso, eye, com0, torso_acc, zero, zero, gravity)
-    link = lambda tree, j: jax.tree.map(lambda x: x[j], tree)  # link j of a stacked leg
-    F, M, com, com_acc, p, z = [f0], [m0], [com0], [torso_acc], [], []
-    for leg, (f, m) in zip(legs, wrenches, strict=True):
-        for j in range(6):
-            mo = link(leg, j)
-            F.append(link(f, j))
-            M.append(link(m, j))
-            com.append(mo.com)
-            com_acc.append(mo.com_acc)
-            p.append(mo.p)
-            z.append(mo.z)
-    return WalkDynamics(com, com_acc, _torques(F, M, p, z, jnp.asarray(load_left, dtype)))
+    zero_v = (0.0, 0.0, 0.0)
+    m_torso = float(BODY_MASSES[0])
+    torso = (m_torso, tuple(float(x) for x in _BODY_INERTIAS[0]))
+    f0, m0 = _wrench(*torso, eye, com0, torso_acc, zero_v, zero_v, gravity)
+    total_f = t_add(f0, t_add(totals[0][0], totals[1][0]))
+    total_m = t_add(m0, t_add(totals[0][1], totals[1][1]))
+    zmp_sums = zmp_sums_add((0.0, 0.0, 0.0), m_torso, com0, torso_acc, gravity)
+    zmp_sums = tuple(
+        a + b + c for a, b, c in zip(zmp_sums, totals[0][2], totals[1][2], strict=True)
+    )
+    load_left = jnp.asarray(load_left, dtype)
+    tau = []
+    for leg, share in ((0, load_left), (1, 1.0 - load_left)):
+        c_f = t_sub(totals[leg][0], t_scale(total_f, share))
+        c_m = t_sub(totals[leg][1], t_scale(total_m, share))
+        (u, b), z = extras[leg], legs[leg].z
+        tau_leg = t_dot(z, c_m) + t_dot(u, c_f) - b  # (6,): the leg's joints at once
+        tau += [tau_leg[j] for j in range(6)]
+    link_of = lambda leg, name: [tuple(v[j] for v in getattr(legs[leg], name)) for j in range(6)]
+    com = [com0, *link_of(0, "com"), *link_of(1, "com")]
+    com_acc = [torso_acc, *link_of(0, "com_acc"), *link_of(1, "com_acc")]
+    return WalkDynamics(com, com_acc, tau, (zmp_sums[1] / zmp_sums[0], zmp_sums[2] / zmp_sums[0]))

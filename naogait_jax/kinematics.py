@@ -356,13 +356,16 @@ def _chain_unroll() -> bool | int:
     return 1 if jax.default_backend() == "cpu" else True
 
 
-def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_consts=None):
+def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_consts=None, acc0=None):
     """Motion of both legs' links with an upright, non-rotating torso, in tuple form.
 
     q12, qd12, qdd12: (12,) [rad, rad/s, rad/s^2] in JOINTS order; torso_pos, torso_acc: (3,)
     [m, m/s^2]. Returns (left, right) `LinkMotion`s whose scalars have a leading axis of six
-    links, and, if given, link_fn(motion, consts) of every link stacked the same way (consts:
-    that link's slice of link_consts, a pytree of (6, 2, ...) arrays, joint-major).
+    links. With link_fn, each leg also carries an accumulator (a pytree of scalars) down its
+    chain, from acc0 at the hip: link_fn(motion, consts, acc) -> (output, next acc) is called
+    for every link (consts: that link's slice of link_consts, a pytree of (6, 2, ...) arrays,
+    joint-major), and the return is ((left, right) motions, their outputs stacked like the
+    motions, the two legs' final accumulators).
 
     Both legs advance together through a `lax.scan` over their six joints. On the CPU the loop
     is what makes XLA compute each link once: unrolled, XLA fuses the whole chain into every
@@ -386,22 +389,24 @@ def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_cons
         new, outs = [], []
         for leg in range(2):
             vec = lambda v, leg=leg: tuple(v[leg, i] for i in range(3))
+            state, acc = carry[leg]
             state, motion = _joint_step(
-                carry[leg], vec(axis), vec(offset), vec(c_local), q[leg], qd[leg], qdd[leg]
+                state, vec(axis), vec(offset), vec(c_local), q[leg], qd[leg], qdd[leg]
             )
-            new.append(state)
             extra = None
             if link_fn is not None:
-                extra = link_fn(motion, jax.tree.map(lambda c, leg=leg: c[leg], consts))
+                c = jax.tree.map(lambda a, leg=leg: a[leg], consts)
+                extra, acc = link_fn(motion, c, acc)
+            new.append((state, acc))
             outs.append((motion, extra))
         return tuple(new), tuple(outs)
 
-    _, ((left, left_extra), (right, right_extra)) = jax.lax.scan(
-        joint, (start, start), xs, unroll=_chain_unroll()
+    carry, ((left, left_extra), (right, right_extra)) = jax.lax.scan(
+        joint, ((start, acc0), (start, acc0)), xs, unroll=_chain_unroll()
     )
     if link_fn is None:
         return left, right
-    return (left, right), (left_extra, right_extra)
+    return (left, right), (left_extra, right_extra), (carry[0][1], carry[1][1])
 
 
 def body_motion(

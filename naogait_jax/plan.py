@@ -16,7 +16,7 @@ import numpy as np
 
 from naogait_jax import robot
 from naogait_jax.dynamics import walk_dynamics
-from naogait_jax.kinematics import BODY_MASSES, _leg_ik_core
+from naogait_jax.kinematics import _leg_ik_core
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams, check_params
 from naogait_jax.trajectory import (
     Timeline,
@@ -29,7 +29,7 @@ from naogait_jax.trajectory import (
     steady_mask,
     timeline,
 )
-from naogait_jax.zmp import multibody_zmp_tuples, sole_center_xy, support_signed_distance
+from naogait_jax.zmp import sole_center_xy, support_signed_distance
 
 Array = jnp.ndarray
 
@@ -91,9 +91,7 @@ def walk_state(params: GaitParams, t: Array, config: GaitConfig = DEFAULT_CONFIG
     )
     lam = load_share(tl, t, config)
     dyn = walk_dynamics(q, qd, qdd, torso, torso_acc, lam, config.gravity)
-    zmp = jnp.stack(
-        multibody_zmp_tuples(BODY_MASSES.tolist(), dyn.com, dyn.com_acc, config.gravity)
-    )
+    zmp = jnp.stack(dyn.zmp)
     c_left = sole_center_xy(ankles[0], "left")
     c_right = sole_center_xy(ankles[1], "right")
     zmp_ref = lam * c_left + (1.0 - lam) * c_right

@@ -30,15 +30,25 @@ def multibody_zmp(masses: Array, com_pos: Array, com_acc: Array, gravity: float 
     return jnp.stack([x, y], axis=-1)
 
 
+def zmp_sums_add(sums, mass, com, com_acc, gravity: float = 9.81):
+    """Add one body to the ZMP's running sums (den, num_x, num_y), tuple values: den = sum
+    m (zdd + g), num_x = sum m (zdd + g) x - m xdd z, likewise num_y. Start from (0, 0, 0)."""
+    den, num_x, num_y = sums
+    w = mass * (com_acc[2] + gravity)
+    return (
+        den + w,
+        num_x + w * com[0] - mass * com_acc[0] * com[2],
+        num_y + w * com[1] - mass * com_acc[1] * com[2],
+    )
+
+
 def multibody_zmp_tuples(masses, com_pos, com_acc, gravity: float = 9.81):
     """`multibody_zmp` on tuple values: masses a sequence of B floats [kg], com_pos and com_acc
     B 3-tuples of scalars [m, m/s^2]. Returns the ZMP (x, y) as a 2-tuple [m]."""
-    den = num_x = num_y = 0.0
+    sums = (0.0, 0.0, 0.0)
     for m, c, a in zip(masses, com_pos, com_acc, strict=True):
-        w = m * (a[2] + gravity)
-        den = den + w
-        num_x = num_x + w * c[0] - m * a[0] * c[2]
-        num_y = num_y + w * c[1] - m * a[1] * c[2]
+        sums = zmp_sums_add(sums, m, c, a, gravity)
+    den, num_x, num_y = sums
     return num_x / den, num_y / den
 
 

@@ -99,6 +99,9 @@ def test_torques_match_mj_inverse(sample):
             dynamics.joint_torques(bm, 0.0)
         )
         np.testing.assert_allclose(np.asarray(s.tau), blend, atol=1e-10)
+        # The ZMP summed inside the joint loop is the bodies' multibody ZMP.
+        z = zmp.multibody_zmp(jnp.asarray(kinematics.BODY_MASSES), s.com, s.com_acc)
+        np.testing.assert_allclose(np.asarray(s.zmp), np.asarray(z), atol=1e-12)
 
 
 def test_body_accelerations_are_time_derivatives():
