@@ -173,6 +173,13 @@ def test_cli_distributed_two_processes(tmp_path) -> None:
     out = tmp_path / "run"
     coord = f"localhost:{_free_port()}"
     args = ["--pop", "8", "--gens", "2", "--out", str(out), "--no-plots", "--quiet"]
+    # JAX waits 2 min (default) for the other process's CPU topology; a loaded 2-core CI host
+    # has missed that, so allow 6.
+    env = dict(
+        _env(2),
+        JAX_CPU_GET_LOCAL_TOPOLOGY_TIMEOUT_MINUTES="6",
+        JAX_CPU_GET_GLOBAL_TOPOLOGY_TIMEOUT_MINUTES="8",
+    )
     procs = [
         subprocess.Popen(
             [
@@ -190,14 +197,17 @@ def test_cli_distributed_two_processes(tmp_path) -> None:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env=_env(2),
+            env=env,
             cwd=ROOT,
         )
         for i in range(2)
     ]
     results = [p.communicate(timeout=900) for p in procs]
-    for p, (_, err) in zip(procs, results, strict=True):
-        assert p.returncode == 0, err[-3000:]
+    errs = "\n".join(
+        f"process {i}: rc {p.returncode}\n{e[-2000:]}"
+        for i, (p, (_, e)) in enumerate(zip(procs, results, strict=True))
+    )
+    assert all(p.returncode == 0 for p in procs), errs
     info = json.loads((out / "run_info.json").read_text())
     assert info["devices"] == 4 and info["status"] == "complete"
     assert (out / "pareto.csv").exists()
