@@ -22,7 +22,6 @@ Writes benchmarks/results/<--name, default solver_<backend>>.json.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
@@ -68,11 +67,12 @@ def _label(setting: tuple[int, int, float | None]) -> str:
 
 def pareto_gaits(path: Path, n: int) -> np.ndarray:
     """(n, 6) [SI] gaits spread evenly over the rows of a results folder's pareto.csv."""
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))[1:]
-    if not rows:
+    from naogait_jax.verify import read_pareto
+
+    gaits = read_pareto(path)
+    if not gaits:
         raise SystemExit(f"{path}: no gaits")
-    X = np.array([[float(v) for v in r[:6]] for r in rows])
+    X = np.stack([g.x for g in gaits])
     return X[np.unique(np.linspace(0, len(X) - 1, min(n, len(X))).round().astype(int))]
 
 

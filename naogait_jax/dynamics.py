@@ -99,12 +99,12 @@ _LINK_DIAGS = np.stack([robot.LINK_INERTIAS] * 2, axis=1)  # (6, 2, 3)
 
 class WalkDynamics(NamedTuple):
     """One instant of the planner: the 13 bodies' centres of mass and their accelerations
-    (BODY_NAMES order, 3-tuples of scalars [m], [m/s^2]), the 12 joint torques [N m] and the
-    multibody ZMP (x, y) [m] (`zmp.multibody_zmp` of those bodies)."""
+    (BODY_NAMES order, 3-tuples of scalars [m], [m/s^2]), the joint torques (12,) [N m] in
+    JOINTS order and the multibody ZMP (x, y) [m] (`zmp.multibody_zmp` of those bodies)."""
 
     com: list
     com_acc: list
-    tau: list
+    tau: Array
     zmp: tuple
 
 
@@ -160,9 +160,9 @@ def walk_dynamics(q12, qd12, qdd12, torso_pos, torso_acc, load_left, gravity: fl
         c_f = t_sub(totals[leg][0], t_scale(total_f, share))
         c_m = t_sub(totals[leg][1], t_scale(total_m, share))
         (u, b), z = extras[leg], legs[leg].z
-        tau_leg = t_dot(z, c_m) + t_dot(u, c_f) - b  # (6,): the leg's joints at once
-        tau += [tau_leg[j] for j in range(6)]
+        tau.append(t_dot(z, c_m) + t_dot(u, c_f) - b)  # (6,): the leg's joints at once
     link_of = lambda leg, name: [tuple(v[j] for v in getattr(legs[leg], name)) for j in range(6)]
     com = [com0, *link_of(0, "com"), *link_of(1, "com")]
     com_acc = [torso_acc, *link_of(0, "com_acc"), *link_of(1, "com_acc")]
-    return WalkDynamics(com, com_acc, tau, (zmp_sums[1] / zmp_sums[0], zmp_sums[2] / zmp_sums[0]))
+    zmp = (zmp_sums[1] / zmp_sums[0], zmp_sums[2] / zmp_sums[0])
+    return WalkDynamics(com, com_acc, jnp.concatenate(tau), zmp)

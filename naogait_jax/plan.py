@@ -97,7 +97,6 @@ def walk_state(params: GaitParams, t: Array, config: GaitConfig = DEFAULT_CONFIG
     zmp_ref = lam * c_left + (1.0 - lam) * c_right
     contact = contacts(tl, t, config)
     margin = support_signed_distance(zmp, c_left, c_right, contact)
-    tau = jnp.stack(dyn.tau)
     stack_vecs = lambda vs: jnp.stack([jnp.stack(v) for v in vs])  # 13 tuples -> (13, 3)
     com, com_acc = stack_vecs(dyn.com), stack_vecs(dyn.com_acc)
     return WalkState(
@@ -116,7 +115,7 @@ def walk_state(params: GaitParams, t: Array, config: GaitConfig = DEFAULT_CONFIG
         load_left=lam,
         contact=contact,
         margin=margin,
-        tau=tau,
+        tau=dyn.tau,
     )
 
 
