@@ -82,8 +82,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--chain-unroll",
         default=None,
-        help="the joint loop's lax.scan unroll: 'full' or a count (default: the library's, "
-        "rolled on the CPU and unrolled on a GPU)",
+        help="the joint loop's lax.scan unroll: 'full' or a count (default: the library's, rolled)",
     )
     ap.add_argument("--name", default=None, help="record name (default evaluate_<platform>)")
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")

@@ -342,18 +342,17 @@ def _joint_step(state, axis, offset, c_local, q, qd, qdd):
 
 
 # `lax.scan`'s unroll for `chain_motion`'s joint loop (a tuning knob: clear JAX's caches after
-# changing it; None picks by the default backend at trace time). Rolled, XLA computes each link
-# once; unrolled, it fuses the chain into its consumers and recomputes it there. On the CPU that
-# is 3-4x the FLOPs and 3x the compile time, so the CPU keeps the loop; on an H100 unrolled
-# runs 1.26-1.32x faster from 16,384 gaits (766,000 vs 609,000 gaits/s at 65,536; BENCHMARKS.md),
-# where the loop's stored outputs and carry copies cost more than the recomputation.
-_CHAIN_UNROLL: bool | int | None = None
+# changing it). Rolled, XLA computes each link once; unrolled, it fuses the chain into its
+# consumers and recomputes it there. On the CPU that is 3-4x the FLOPs and 3x the compile time.
+# On an H100 unrolled once paid (766,000 vs 609,000 gaits/s at 65,536), while the loop stored
+# every link's wrench; since the loop carries the inverse dynamics' sums, rolled is as fast or
+# faster there too (751,000 rolled vs 611,000 unrolled at 65,536; BENCHMARKS.md), so every
+# backend keeps the loop.
+_CHAIN_UNROLL: bool | int = 1
 
 
 def _chain_unroll() -> bool | int:
-    if _CHAIN_UNROLL is not None:
-        return _CHAIN_UNROLL
-    return 1 if jax.default_backend() == "cpu" else True
+    return _CHAIN_UNROLL
 
 
 def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_consts=None, acc0=None):
@@ -367,10 +366,9 @@ def chain_motion(q12, qd12, qdd12, torso_pos, torso_acc, link_fn=None, link_cons
     joint-major), and the return is ((left, right) motions, their outputs stacked like the
     motions, the two legs' final accumulators).
 
-    Both legs advance together through a `lax.scan` over their six joints. On the CPU the loop
-    is what makes XLA compute each link once: unrolled, XLA fuses the whole chain into every
-    consumer (each of twelve torques, say) and recomputes it there; on a GPU that recomputation
-    is cheaper than storing the loop's outputs, so there it is unrolled (see _CHAIN_UNROLL).
+    Both legs advance together through a `lax.scan` over their six joints. The loop is what
+    makes XLA compute each link once: unrolled, XLA fuses the whole chain into every consumer
+    (each of twelve torques, say) and recomputes it there (see _CHAIN_UNROLL).
     Every value is a separate scalar, i.e. one contiguous array under vmap, so each step is a
     few wide loops.
     """

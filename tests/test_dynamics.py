@@ -125,8 +125,8 @@ def test_body_accelerations_are_time_derivatives():
 
 
 def test_unrolled_joint_loop_equals_rolled():
-    """The joint loop unrolled (the GPU's default) computes what the rolled loop (the CPU's)
-    does: CPU CI runs the rolled one everywhere else."""
+    """The joint loop unrolled (`kinematics._CHAIN_UNROLL`, a tuning knob) computes what the
+    rolled loop (every backend's default) does."""
     rng = np.random.default_rng(3)
     args = [rng.normal(size=12) * s for s in (0.4, 2.0, 20.0)]  # q, qd, qdd [rad, /s, /s^2]
     args += [np.array([0.01, -0.02, 0.3]), np.array([0.5, -0.3, 0.2]), np.array(0.7)]
@@ -143,7 +143,7 @@ def test_unrolled_joint_loop_equals_rolled():
 
     with jax.enable_x64(True):
         rolled, unrolled = run(1), run(True)
-        assert kinematics._chain_unroll() == 1  # the CPU's default: the loop
+        assert kinematics._chain_unroll() == 1  # the default: the loop
     assert all(np.asarray(a).dtype == np.float64 for a in jax.tree.leaves(rolled))
     for a, b in zip(jax.tree.leaves(rolled), jax.tree.leaves(unrolled), strict=True):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-12, atol=1e-12)
