@@ -35,6 +35,8 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
+from naogait_jax import xla_options
+
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 
 
@@ -94,18 +96,24 @@ def print_environment(env: dict[str, Any] | None = None) -> dict[str, Any]:
     return env
 
 
-def aot_compile(fn: Callable, *args: Any, **jit_kwargs: Any) -> tuple[Any, float]:
-    """Compile ``fn`` for ``args`` ahead of time.
+def aot_compile(
+    fn: Callable, *args: Any, library_options: bool = True, **jit_kwargs: Any
+) -> tuple[Any, float]:
+    """Compile ``fn`` for ``args`` ahead of time, as the library compiles its programs.
 
     Args:
       fn: the function (already closed over its static values, or pass ``static_argnums`` etc.
         in ``jit_kwargs``; the compiled object then takes only the non-static arguments).
       args: example arguments (shapes and dtypes matter, values do not).
+      library_options: compile with the library's XLA options (``naogait_jax.xla_options``),
+        as its own top-level programs are; False: XLA's defaults (as ``naogait_jax.sim``'s MJX
+        rollouts are).
     Returns:
       ``(compiled, seconds spent lowering and compiling)``.
     """
     t0 = time.perf_counter()
-    compiled = jax.jit(fn, **jit_kwargs).lower(*args).compile()
+    jit = xla_options.jit if library_options else jax.jit
+    compiled = jit(fn, **jit_kwargs).lower(*args).compile()
     return compiled, time.perf_counter() - t0
 
 

@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
 
-from naogait_jax import reference  # noqa: E402
+from naogait_jax import reference, xla_options  # noqa: E402
 from naogait_jax.objectives import _evaluate_batch, evaluate_one  # noqa: E402
 from naogait_jax.params import DEFAULT_CONFIG, PARAM_BOUNDS, GaitParams  # noqa: E402
 
@@ -71,6 +71,37 @@ def _work_per_gait() -> dict:
     return {"flops": cost["flops"], "transcendentals": cost["transcendentals"]}
 
 
+def _versus_xla_defaults(compiled, x, repeat: int) -> dict:
+    """The library's program against the same batch compiled with XLA's defaults, calls
+    interleaved so that both see the same machine (a shared one drifts by tens of percent)."""
+    plain, compile_s = aot_compile(_batch_fn, x, library_options=False)
+    progs = {"library": compiled, "defaults": plain}
+    outs = {k: [np.asarray(a) for a in jax.block_until_ready(c(x))] for k, c in progs.items()}
+    samples = {k: [] for k in progs}
+    for _ in range(max(repeat, 3)):
+        for k, c in progs.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(c(x))
+            samples[k].append(time.perf_counter() - t0)
+    rate = {k: x.shape[0] / float(np.median(v)) for k, v in samples.items()}
+    (a, va), (b, vb) = outs["library"], outs["defaults"]
+    rel = np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-6), axis=1)
+    feasible = (va == 0) & (vb == 0)
+    return {
+        "compile_s": compile_s,
+        "library_gaits_per_s": rate["library"],
+        "defaults_gaits_per_s": rate["defaults"],
+        "speedup": rate["library"] / rate["defaults"],
+        # the sums' order changes: float32 rounding, amplified in infeasible (unreachable) gaits
+        "max_rel_diff_objectives": float(rel.max()),
+        "max_rel_diff_objectives_feasible": float(rel[feasible].max()) if feasible.any() else None,
+        "feasible_both": int(feasible.sum()),
+        "feasible_differs": int(((va == 0) != (vb == 0)).sum()),
+        # relative above 1, absolute below
+        "max_diff_violation": float(np.max(np.abs(va - vb) / np.maximum(np.abs(vb), 1.0))),
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--max-batch", type=int, default=4096)
@@ -83,6 +114,12 @@ def main(argv=None) -> int:
         "--chain-unroll",
         default=None,
         help="the joint loop's lax.scan unroll: 'full' or a count (default: the library's, rolled)",
+    )
+    ap.add_argument(
+        "--xla-defaults",
+        action="store_true",
+        help="also time each batch compiled with XLA's default options instead of the library's"
+        " (naogait_jax.xla_options), calls interleaved with the library's program",
     )
     ap.add_argument("--name", default=None, help="record name (default evaluate_<platform>)")
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
@@ -109,7 +146,9 @@ def main(argv=None) -> int:
     print(f"numpy reference: {1.0 / ref_s:10.1f} gaits/s  ({1e3 * ref_s:.2f} ms/gait)")
 
     # The same JAX function called once per gait from Python (jitted for one gait).
-    one = jax.jit(lambda r: evaluate_one(GaitParams.from_array(r), DEFAULT_CONFIG).objectives)
+    one = xla_options.jit(
+        lambda r: evaluate_one(GaitParams.from_array(r), DEFAULT_CONFIG).objectives
+    )
     xl = _population(args.loop_gaits, seed=2)
     jax.block_until_ready(one(xl[0]))
     t0 = time.perf_counter()
@@ -161,6 +200,8 @@ def main(argv=None) -> int:
             "vs_reference": rate * ref_s,
             "vs_python_loop": rate * loop_s,
         }
+        if args.xla_defaults:
+            row["xla_defaults"] = _versus_xla_defaults(compiled, x, args.repeat)
         rows.append(row)
         print(
             f"batch {batch:6d}: {rate:12.1f} gaits/s  x{row['vs_reference']:7.1f} reference"
@@ -168,6 +209,14 @@ def main(argv=None) -> int:
             f"  (compile {compile_s:.1f} s)",
             flush=True,
         )
+        if args.xla_defaults:
+            d = row["xla_defaults"]
+            print(
+                f"              library's options {d['library_gaits_per_s']:10.1f}, XLA's defaults"
+                f" {d['defaults_gaits_per_s']:10.1f} gaits/s (interleaved; x{d['speedup']:.2f},"
+                f" objectives differ by {d['max_rel_diff_objectives']:.1e} relative)",
+                flush=True,
+            )
         name = args.name or f"evaluate_{env['platform']}"
         path = write_record(name, record, out_dir)  # a crash keeps the rest
     print(f"wrote {path}")

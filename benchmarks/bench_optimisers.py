@@ -58,6 +58,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _timing import measure, print_environment, write_record  # noqa: E402
 
+from naogait_jax import xla_options  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
 FIGURE = ROOT / "docs" / "figures" / "optimisers_hv.png"
 
@@ -577,11 +579,11 @@ def main(argv: list[str] | None = None) -> int:
 
     # Lower everything (Python, one at a time), compile concurrently.
     k_init, k_run = p.keys(seeds[0])
-    lowered = {"init": jax.jit(p.init_fn()).lower(k_init)}
+    lowered = {"init": xla_options.jit(p.init_fn()).lower(k_init)}
     s0 = jax.eval_shape(p.init_fn(), k_init)
-    lowered["ga"] = jax.jit(p.ga_fn(args.chunk)).lower(s0, k_run)
+    lowered["ga"] = xla_options.jit(p.ga_fn(args.chunk)).lower(s0, k_run)
     for steps in args.refine_steps:
-        lowered[f"refine{steps}"] = jax.jit(p.refine_fn(steps)).lower(
+        lowered[f"refine{steps}"] = xla_options.jit(p.refine_fn(steps)).lower(
             s0, p.lower, p.upper, p.lr, p.penalty
         )
     chunks = {}
@@ -592,8 +594,8 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"--gens must be a multiple of lcm(grad_every, chunk) for {name}")
         lowered[name] = p.hybrid_lower(s0, k_run, every, steps, chunks[name])
     X_ratio, fwd, vg = ratio_programs(p)
-    lowered["forward"] = jax.jit(fwd).lower(X_ratio)
-    lowered["value_and_grad"] = jax.jit(vg).lower(X_ratio)
+    lowered["forward"] = xla_options.jit(fwd).lower(X_ratio)
+    lowered["value_and_grad"] = xla_options.jit(vg).lower(X_ratio)
     print(f"compiling {len(lowered)} programs ({', '.join(lowered)}) ...", flush=True)
     prog, compile_s, compile_wall = _compile_all(lowered, args.threads)
     for n, s in compile_s.items():

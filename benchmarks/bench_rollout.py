@@ -88,7 +88,7 @@ def bench_mjx(m, batch: int, nstep: int, repeat: int, device) -> dict:
             return d.qpos[2]
 
         u = jax.device_put(jnp.asarray(ctrl, jnp.float32), device)
-        compiled, compile_s = aot_compile(jax.vmap(one), u)
+        compiled, compile_s = aot_compile(jax.vmap(one), u, library_options=False)
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(u))
         first = time.perf_counter() - t0

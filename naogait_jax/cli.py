@@ -571,15 +571,16 @@ def gait_problem(config) -> tuple[Any, Any]:
     """
     import jax
 
+    from naogait_jax import xla_options
     from naogait_jax.objectives import evaluate_one
     from naogait_jax.params import GaitParams
 
-    @jax.jit
+    @xla_options.jit
     def fn_one(x):
         ev = evaluate_one(GaitParams.from_array(x), config)
         return ev.objectives, ev.violation
 
-    @jax.jit
+    @xla_options.jit
     def fn_batch(X):
         return jax.vmap(fn_one)(X)
 
@@ -608,9 +609,9 @@ def _refine_front_impl(state, lower, upper, learning_rate, penalty, *, fn_one, c
 
 @functools.lru_cache(maxsize=1)
 def _refine_front_jit():
-    import jax
+    from naogait_jax import xla_options
 
-    return jax.jit(
+    return xla_options.jit(
         _refine_front_impl,
         static_argnames=("fn_one", "config", "steps", "n_refine", "eps", "temperature"),
     )

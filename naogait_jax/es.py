@@ -20,13 +20,13 @@ population-based algorithms and its best point is the initial mean of the distri
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
+from naogait_jax import xla_options
 from naogait_jax.refine import better, normalisation_bounds, penalty_term
 
 FnBatch = Callable[[jax.Array], tuple[jax.Array, jax.Array]]
@@ -128,8 +128,7 @@ class _Best(NamedTuple):
     fit: jax.Array  # ()
 
 
-@partial(
-    jax.jit,
+@xla_options.jit(
     static_argnames=("fn_batch", "algorithm", "pop_size", "generations", "std_init"),
 )
 def _run_es(

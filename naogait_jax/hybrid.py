@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -35,6 +34,7 @@ import numpy as np
 import optax
 
 from naogait_jax import nsga2_ops as ops
+from naogait_jax import xla_options
 from naogait_jax.hypervolume import default_ref_point, hypervolume_jax
 from naogait_jax.nsga2 import NSGA2Config, NSGA2State, finalize_history, nsga2_init, nsga2_run
 from naogait_jax.refine import refine
@@ -172,8 +172,7 @@ def _refine_front(state, fn_one, lower, upper, ref_point, learning_rate, penalty
     return new, metrics
 
 
-@partial(
-    jax.jit,
+@xla_options.jit(
     static_argnames=(
         "fn_batch",
         "fn_one",

@@ -319,9 +319,10 @@ REPORT_COMPILER_OPTIONS = {
 def _report_jit():
     import jax
 
-    return jax.jit(
-        _report_impl, static_argnames=("config",), compiler_options=REPORT_COMPILER_OPTIONS
-    )
+    from naogait_jax import xla_options
+
+    options = {**xla_options.compiler_options(), **REPORT_COMPILER_OPTIONS}
+    return jax.jit(_report_impl, static_argnames=("config",), compiler_options=options)
 
 
 def rate_grid_length(T: float, config, rate_hz: float = CONTROL_RATE_HZ) -> int:

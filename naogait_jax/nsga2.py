@@ -62,6 +62,7 @@ import numpy as np
 
 from naogait_jax import nsga2_ops as ops
 from naogait_jax import sharding as shd
+from naogait_jax import xla_options
 from naogait_jax.hypervolume import (
     default_ref_point,
     hypervolume_history_host,
@@ -435,22 +436,22 @@ def _step_impl(key, state, fn, lower, upper, config, ref_point, sharding=None):
 
 # Only the sort settings of the config matter for the initial population: configs differing in
 # anything else share one compiled init.
-_init_jit = jax.jit(
+_init_jit = xla_options.jit(
     _init_impl,
     static_argnames=("fn", "pop_size", "sort_unroll", "sort_rows_per_pass", "sharding"),
 )
-_step_jit = jax.jit(_step_impl, static_argnames=("fn", "config", "sharding"))
+_step_jit = xla_options.jit(_step_impl, static_argnames=("fn", "config", "sharding"))
 
 
 # fn as a program of its own (``separate_fn``): one compile of fn at (rows, d) serves the
 # initial population and every generation's children, both padded to rows = max(N, lam).
-_evaluate_jit = jax.jit(_evaluate, static_argnames=("fn", "sharding"))
-_init_population_jit = jax.jit(_init_population, static_argnames=("pop_size", "rows"))
-_init_sort_jit = jax.jit(
+_evaluate_jit = xla_options.jit(_evaluate, static_argnames=("fn", "sharding"))
+_init_population_jit = xla_options.jit(_init_population, static_argnames=("pop_size", "rows"))
+_init_sort_jit = xla_options.jit(
     _init_sort, static_argnames=("pop_size", "sort_unroll", "sort_rows_per_pass", "sharding")
 )
-_variation_jit = jax.jit(_variation, static_argnames=("config", "rows"))
-_survival_jit = jax.jit(_survival, static_argnames=("config", "sharding"))
+_variation_jit = xla_options.jit(_variation, static_argnames=("config", "rows"))
+_survival_jit = xla_options.jit(_survival, static_argnames=("config", "sharding"))
 
 
 def _eval_rows(pop_size: int, config: NSGA2Config) -> int:
@@ -477,7 +478,7 @@ def _run_separate(state, key, fn, lower, upper, config, generations, ref_point, 
     return state, jax.tree.map(lambda *xs: jnp.stack(xs), *history)
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "config", "generations", "sharding"))
+@xla_options.jit(static_argnames=("fn", "config", "generations", "sharding"))
 def _run_jit(state, key, fn, lower, upper, config, generations, ref_point, sharding=None):
     def body(s, _):
         return _step_impl(key, s, fn, lower, upper, config, ref_point, sharding)

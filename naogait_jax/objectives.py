@@ -7,14 +7,13 @@ gaits are flagged by a positive violation, never by NaN.
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from naogait_jax import robot
+from naogait_jax import robot, xla_options
 from naogait_jax import sharding as shd
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams, bounds_arrays
 from naogait_jax.plan import GaitPlan, _plan
@@ -113,7 +112,7 @@ CPU_CHUNK = 64  # gaits per vectorised chunk on the CPU: keeps a chunk's samples
 
 # One gait, jitted: tracing the pipeline takes seconds of Python, and vmap of a jitted function
 # batches its cached trace, so every batch size (and every device's share) reuses one trace.
-_evaluate_one_jit = jax.jit(evaluate_one, static_argnames=("config",))
+_evaluate_one_jit = xla_options.jit(evaluate_one, static_argnames=("config",))
 
 
 def _cpu_chunk(n: int) -> int | None:
@@ -143,10 +142,10 @@ def _evaluate_local(params: GaitParams, config: GaitConfig) -> Evaluation:
     return jax.vmap(one)(params)
 
 
-_evaluate_batch = jax.jit(_evaluate_local, static_argnames=("config",))
+_evaluate_batch = xla_options.jit(_evaluate_local, static_argnames=("config",))
 
 
-@partial(jax.jit, static_argnames=("config", "sharding"))
+@xla_options.jit(static_argnames=("config", "sharding"))
 def _evaluate_sharded(params: GaitParams, config: GaitConfig, sharding) -> Evaluation:
     # Each device scores its own rows: no communication, scores stay where the gaits are.
     return shd.map_rows(lambda p: _evaluate_local(p, config), sharding)(params)
@@ -170,6 +169,7 @@ def evaluate(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluat
     return _evaluate_batch(p, config)
 
 
+@xla_options.jit(static_argnames=("config",))
 def evaluate_array(x: Array, config: GaitConfig = DEFAULT_CONFIG) -> tuple[Array, Array]:
     """Optimiser-facing form: x (N, 6) in GaitParams field order -> (F (N, 3), violation (N,))."""
     ev = jax.vmap(lambda row: _evaluate_one_jit(GaitParams.from_array(row), config))(x)

@@ -53,6 +53,7 @@ import jax.numpy as jnp
 import optax
 
 from naogait_jax import sharding as shd
+from naogait_jax import xla_options
 
 FnOne = Callable[[jax.Array], tuple[jax.Array, jax.Array]]
 
@@ -166,8 +167,7 @@ class _Carry(NamedTuple):
     best_g: jax.Array  # (n,)
 
 
-@partial(
-    jax.jit,
+@xla_options.jit(
     static_argnames=(
         "fn_one",
         "steps",

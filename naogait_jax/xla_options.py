@@ -1,0 +1,87 @@
+"""The XLA compiler options the library's programs are compiled with, and its ``jit``.
+
+XLA's CPU backend (jaxlib 0.10) hands reductions and some elementwise fusions to YNNPACK. For
+the gait pipeline's arrays, reductions over a few hundred samples or a handful of joints or
+sole corners a gait, YNNPACK's kernels run slower than XLA's own loops: with them off the main
+job's 100-gait evaluation runs 1.2-1.3x as fast on 2 cores (BENCHMARKS.md) and its scores agree
+to float32 rounding (the order of the sums changes). The option is experimental, so it is
+checked once, at the first compile, and dropped (with a warning) by an XLA that no longer has
+it; other backends ignore it.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+
+import jax
+import numpy as np
+
+# "" enables no YNN fusion type (a comma-separated list of types; see XLA's DebugOptions).
+COMPILER_OPTIONS: dict[str, str] = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+@functools.lru_cache(maxsize=1)
+def compiler_options() -> dict[str, str]:
+    """COMPILER_OPTIONS if this jax's XLA accepts them, else {} (one tiny compile, cached)."""
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=COMPILER_OPTIONS).lower(np.float32(0)).compile()
+    except Exception as e:  # XLA's error type for an unknown option is not part of jax's API
+        warnings.warn(
+            f"naogait_jax: XLA rejected the compiler options {COMPILER_OPTIONS} ({e}); "
+            "compiling with XLA's defaults",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return {}
+    return dict(COMPILER_OPTIONS)
+
+
+def _top_level() -> bool:
+    """Whether no JAX trace is active (a call here is the outermost jit of its program)."""
+    from jax._src import core  # no public API says this; jax has had it since 0.4
+
+    return core.trace_state_clean()
+
+
+class _Jit:
+    """``jax.jit(fn, **kwargs)`` that compiles with compiler_options() when it is top-level.
+
+    JAX refuses compiler options on a jit nested in another traced program, so a call inside a
+    trace (another jit, ``lax.map``, ``vmap``, ``grad``) uses the plain jit, which the outer
+    program inlines and compiles with its own options. The optioned jit is made at its first
+    use because checking the options starts JAX's backend, which must not happen at import
+    (``cli.split_host`` sets the number of host devices before it starts). Other attributes
+    (``lower``, ``trace``, ``eval_shape``, ...) are the optioned jit's.
+    """
+
+    def __init__(self, fn, kwargs):
+        self._fn, self._kwargs = fn, kwargs
+        self._plain = jax.jit(fn, **kwargs)
+        functools.update_wrapper(self, fn)
+
+    @functools.cached_property
+    def _optioned(self):
+        options = compiler_options()
+        return (
+            jax.jit(self._fn, compiler_options=options, **self._kwargs) if options else self._plain
+        )
+
+    def __call__(self, *args, **kwargs):
+        return (self._optioned if _top_level() else self._plain)(*args, **kwargs)
+
+    def __getattr__(self, name):  # only for names the wrapper itself lacks
+        if name.startswith("__") or name in ("_fn", "_kwargs", "_plain", "_optioned"):
+            raise AttributeError(name)
+        return getattr(self._optioned, name)
+
+
+def jit(fn=None, /, **kwargs):
+    """``jax.jit`` with the library's compiler options (same arguments; usable as a decorator).
+
+    The options apply where the call is the outermost jit of its program; inside another
+    trace it is a plain ``jax.jit`` (see :class:`_Jit`).
+    """
+    if fn is None:
+        return lambda f: _Jit(f, kwargs)
+    return _Jit(fn, kwargs)
