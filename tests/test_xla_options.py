@@ -50,8 +50,9 @@ def test_nested_in_other_traces() -> None:
 
 
 def test_evaluate_inside_a_users_jit() -> None:
+    small = ng.GaitConfig(n_steps=3, samples_per_step=16, start_samples=16, stop_samples=16)
     p = ng.GaitParams(*(jnp.full((2,), float(v)) for v in ng.SEED_TABLE5))
-    top = ng.evaluate(p)
-    nested = jax.jit(lambda q: ng.evaluate(q))(p)
+    top = ng.evaluate(p, small)
+    nested = jax.jit(lambda q: ng.evaluate(q, small))(p)
     np.testing.assert_allclose(nested.objectives, top.objectives, rtol=1e-4)
     np.testing.assert_allclose(nested.violation, top.violation, rtol=1e-4, atol=1e-6)
