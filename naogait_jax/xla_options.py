@@ -3,11 +3,11 @@
 XLA's CPU backend (jaxlib 0.10) hands reductions and some elementwise fusions to YNNPACK. For
 the gait pipeline's arrays, reductions over a few hundred samples or a handful of joints or
 sole corners a gait, YNNPACK's kernels run slower than XLA's own loops: with them off the gait
-evaluation runs 1.2-1.4x as fast from 100 to 4,096 gaits on the 2-core machines measured, and
+evaluation runs 1.2-1.45x as fast from 64 to 4,096 gaits on the 2-core machines measured, and
 the main job's generations 1.2x (BENCHMARKS.md). Scores agree to float32 rounding (the sums'
-order changes); NSGA-II's own operators run alike either way. The option is experimental, so it is
-checked once, at the first compile, and dropped (with a warning) by an XLA that no longer has
-it; other backends ignore it.
+order changes); NSGA-II's own operators run alike either way. The option is experimental, so
+it is checked once, at the first compile, and dropped (with a warning) by an XLA that no
+longer has it. It is an option of XLA's CPU compiler; other backends do not read it.
 """
 
 from __future__ import annotations
