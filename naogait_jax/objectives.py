@@ -103,16 +103,25 @@ def score_plan(params: GaitParams, plan: GaitPlan, config: GaitConfig) -> Evalua
     return Evaluation(jnp.stack([S, E, F_v]), violation, diagnostics)
 
 
-def evaluate_one(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluation:
-    """Scores of one gait (scalar fields): objectives (3,), violation (), diagnostics."""
+def _evaluate_one(params: GaitParams, config: GaitConfig) -> Evaluation:
     return score_plan(params, _plan(params, config), config)
 
 
-CPU_CHUNK = 64  # gaits per vectorised chunk on the CPU: keeps a chunk's samples in cache
-
 # One gait, jitted: tracing the pipeline takes seconds of Python, and vmap of a jitted function
 # batches its cached trace, so every batch size (and every device's share) reuses one trace.
-_evaluate_one_jit = xla_options.jit(evaluate_one, static_argnames=("config",))
+# Called outside a jit (jax.grad of it, say), it runs as one compiled program, not op by op.
+_evaluate_one_jit = xla_options.jit(_evaluate_one, static_argnames=("config",))
+
+
+def evaluate_one(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluation:
+    """Scores of one gait (scalar fields): objectives (3,), violation (), diagnostics.
+
+    Jitted (config static); differentiable; usable inside a user's jit, vmap or grad.
+    """
+    return _evaluate_one_jit(params, config)
+
+
+CPU_CHUNK = 64  # gaits per vectorised chunk on the CPU: keeps a chunk's samples in cache
 
 
 def _cpu_chunk(n: int) -> int | None:

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from naogait_jax import robot
+from naogait_jax import robot, xla_options
 from naogait_jax.dynamics import walk_dynamics
 from naogait_jax.kinematics import _leg_ik_core
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams, check_params
@@ -182,6 +182,12 @@ def _plan(params: GaitParams, config: GaitConfig) -> GaitPlan:
     return gait_plan_from_states(plan_at(params, times, config), config)
 
 
+# plan_gait's program: called outside a jit (a user's plan, or jax.grad of one), the planner
+# runs as one compiled program instead of op by op (a first call 16 -> 10 s on 2 cores, later
+# ones milliseconds); inside another trace it is inlined there.
+_plan_jit = xla_options.jit(_plan, static_argnames=("config",))
+
+
 def plan_gait(
     params: GaitParams, config: GaitConfig = DEFAULT_CONFIG, *, strict: bool = False
 ) -> GaitPlan:
@@ -192,7 +198,7 @@ def plan_gait(
     """
     if strict:
         check_params(params)
-    return _plan(params, config)
+    return _plan_jit(params, config)
 
 
 def sample_rate_times(params: GaitParams, rate_hz: float, config: GaitConfig = DEFAULT_CONFIG):
