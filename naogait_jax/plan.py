@@ -194,7 +194,8 @@ def plan_gait(
     """The whole walk of one gait (scalar fields) on its sample grid; see `GaitPlan`.
 
     strict=True raises ValueError for parameters outside PARAM_BOUNDS (checked on the host, so
-    not under jit); otherwise such gaits are planned as given.
+    not under jit); otherwise such gaits are planned as given. Jitted (config static);
+    differentiable; usable inside a user's jit, vmap or grad.
     """
     if strict:
         check_params(params)
