@@ -109,7 +109,8 @@ def _evaluate_one(params: GaitParams, config: GaitConfig) -> Evaluation:
 
 # One gait, jitted: tracing the pipeline takes seconds of Python, and vmap of a jitted function
 # batches its cached trace, so every batch size (and every device's share) reuses one trace.
-# Called outside a jit (jax.grad of it, say), it runs as one compiled program, not op by op.
+# Called outside a jit it runs as one compiled program, not op by op (under a top-level
+# jax.grad too, there with XLA's default options: see xla_options._Jit).
 _evaluate_one_jit = xla_options.jit(_evaluate_one, static_argnames=("config",))
 
 

@@ -184,7 +184,7 @@ def _plan(params: GaitParams, config: GaitConfig) -> GaitPlan:
 
 # plan_gait's program: called outside a jit (a user's plan, or jax.grad of one), the planner
 # runs as one compiled program instead of op by op (a first call 16 -> 10 s on 2 cores, later
-# ones milliseconds); inside another trace it is inlined there.
+# ones milliseconds); inside another trace it is inlined there (see xla_options._Jit).
 _plan_jit = xla_options.jit(_plan, static_argnames=("config",))
 
 

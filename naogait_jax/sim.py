@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from naogait_jax import model as nm
-from naogait_jax import robot
+from naogait_jax import robot, xla_options
 from naogait_jax import sharding as shd
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams
 from naogait_jax.plan import plan_at
@@ -266,7 +266,7 @@ def _plan_fn(config: GaitConfig):
         s = plan_at(p, times, config)
         return s.q, s.hip, s.ankles, s.zmp, s.contact, s.out_of_reach
 
-    return jax.jit(jax.vmap(one, in_axes=(0, None)))
+    return xla_options.jit(jax.vmap(one, in_axes=(0, None)))
 
 
 @functools.lru_cache(maxsize=8)
@@ -275,7 +275,7 @@ def _timeline_fn(config: GaitConfig):
         tl = timeline(p, config)
         return tl.step_start, tl.t_end
 
-    return jax.jit(jax.vmap(one))
+    return xla_options.jit(jax.vmap(one))
 
 
 def _batch_params(params: GaitParams) -> GaitParams:

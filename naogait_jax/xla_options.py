@@ -48,33 +48,49 @@ def _top_level() -> bool:
 class _Jit:
     """``jax.jit(fn, **kwargs)`` that compiles with compiler_options() when it is top-level.
 
-    JAX refuses compiler options on a jit nested in another traced program, so a call inside a
-    trace (another jit, ``lax.map``, ``vmap``, ``grad``) uses the plain jit, which the outer
-    program inlines and compiles with its own options. The optioned jit is made at its first
-    use because checking the options starts JAX's backend, which must not happen at import
-    (``cli.split_host`` sets the number of host devices before it starts). Other attributes
-    (``lower``, ``trace``, ``eval_shape``, ...) are the optioned jit's.
+    JAX refuses compiler options on a jit nested in another trace, so a call inside one
+    (another jit, ``lax.map``, and also a top-level ``vmap`` or ``grad``) uses the plain jit:
+    one compiled program still, inlined into the outer one and compiled with its options, or
+    with XLA's defaults under a top-level ``vmap``/``grad``. The optioned jit is made at its
+    first use because checking the options starts JAX's backend, which must not happen at
+    import (``cli.split_host`` sets the number of host devices before it starts). Other
+    attributes (``lower``, ``trace``, ``eval_shape``, ...) are the optioned jit's.
     """
 
     def __init__(self, fn, kwargs):
+        functools.update_wrapper(self, fn, updated=())  # not fn's __dict__ (fn may be a _Jit)
         self._fn, self._kwargs = fn, kwargs
         self._plain = jax.jit(fn, **kwargs)
-        functools.update_wrapper(self, fn)
+        self._optioned_jit = None
 
-    @functools.cached_property
     def _optioned(self):
-        options = compiler_options()
-        return (
-            jax.jit(self._fn, compiler_options=options, **self._kwargs) if options else self._plain
-        )
+        if self._optioned_jit is None:  # two threads racing here make two jits of one trace
+            options = compiler_options()
+            self._optioned_jit = (
+                jax.jit(self._fn, compiler_options=options, **self._kwargs)
+                if options
+                else self._plain
+            )
+        return self._optioned_jit
 
     def __call__(self, *args, **kwargs):
-        return (self._optioned if _top_level() else self._plain)(*args, **kwargs)
+        return (self._optioned() if _top_level() else self._plain)(*args, **kwargs)
+
+    def __get__(self, obj, objtype=None):  # as a method it binds, like jax.jit's functions
+        return self if obj is None else functools.partial(self, obj)
+
+    def __reduce__(self):  # pickled by reference, like a module-level function
+        return self.__qualname__
+
+    def clear_cache(self) -> None:
+        self._plain.clear_cache()
+        if self._optioned_jit is not None:
+            self._optioned_jit.clear_cache()
 
     def __getattr__(self, name):  # only for names the wrapper itself lacks
-        if name.startswith("__") or name in ("_fn", "_kwargs", "_plain", "_optioned"):
+        if name.startswith("__") or name in ("_fn", "_kwargs", "_plain", "_optioned_jit"):
             raise AttributeError(name)
-        return getattr(self._optioned, name)
+        return getattr(self._optioned(), name)
 
 
 def jit(fn=None, /, **kwargs):

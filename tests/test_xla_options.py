@@ -33,7 +33,7 @@ def test_top_level_program_has_no_ynn_fusion() -> None:
     assert not YNN_FUSION.search(f.lower(X).compile().as_text())
     np.testing.assert_allclose(f(X), jax.jit(_reduce)(X), rtol=1e-5)
     # The call at the top level ran the optioned jit, not the plain one.
-    assert f._optioned._cache_size() == 1 and f._plain._cache_size() == 0
+    assert f._optioned()._cache_size() == 1 and f._plain._cache_size() == 0
 
 
 def test_nested_in_other_traces() -> None:
@@ -58,3 +58,37 @@ def test_evaluate_inside_a_users_jit() -> None:
     assert out.shape == (2, 3)
     closed = jax.make_jaxpr(lambda q: jax.lax.map(lambda r: ng.evaluate_array(r[None], small), q))
     assert closed(jnp.zeros((2, 6))).out_avals[0].shape == (2, 1, 3)
+
+
+def _twice(x, n):
+    for _ in range(n):  # n must stay static
+        x = x * 2.0
+    return x
+
+
+_twice_jit = xla_options.jit(_twice, static_argnames=("n",))
+
+
+def test_wrapper_behaves_like_a_jitted_function() -> None:
+    """Wrapping a wrapped function keeps the outer settings; it binds as a method, pickles by
+    reference, and clears both of its caches."""
+    import pickle
+
+    inner = xla_options.jit(lambda x, n: _twice(x, n), static_argnames=("n",))
+    outer = xla_options.jit(inner, static_argnames=("n",), donate_argnums=())
+    assert outer._fn is inner and outer._kwargs == {"static_argnames": ("n",), "donate_argnums": ()}
+    assert float(outer(1.0, 3)) == 8.0 and outer.__wrapped__ is inner
+    assert pickle.loads(pickle.dumps(ng.evaluate_array)) is ng.evaluate_array  # a decorated one
+
+    class Scaled:
+        k = 3.0
+
+        @xla_options.jit(static_argnames=("self",))
+        def times(self, x):
+            return self.k * x
+
+    assert float(Scaled().times(2.0)) == 6.0
+    assert float(_twice_jit(1.0, n=2)) == 4.0
+    assert float(jax.jit(lambda x: _twice_jit(x, 1))(1.0)) == 2.0
+    _twice_jit.clear_cache()
+    assert _twice_jit._plain._cache_size() == 0 and _twice_jit._optioned()._cache_size() == 0
