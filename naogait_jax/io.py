@@ -317,12 +317,11 @@ REPORT_COMPILER_OPTIONS = {
 
 @functools.lru_cache(maxsize=1)
 def _report_jit():
-    import jax
-
     from naogait_jax import xla_options
 
-    options = {**xla_options.compiler_options(), **REPORT_COMPILER_OPTIONS}
-    return jax.jit(_report_impl, static_argnames=("config",), compiler_options=options)
+    return xla_options.jit(
+        _report_impl, static_argnames=("config",), compiler_options=REPORT_COMPILER_OPTIONS
+    )
 
 
 def rate_grid_length(T: float, config, rate_hz: float = CONTROL_RATE_HZ) -> int:

@@ -17,6 +17,7 @@ import warnings
 
 import jax
 import numpy as np
+from jax._src import core as _core  # trace_state_clean: no public API says it; in jax since 0.4
 
 # "" enables no YNN fusion type (a comma-separated list of types; see XLA's DebugOptions).
 COMPILER_OPTIONS: dict[str, str] = {"xla_cpu_experimental_ynn_fusion_type": ""}
@@ -40,9 +41,7 @@ def compiler_options() -> dict[str, str]:
 
 def _top_level() -> bool:
     """Whether no JAX trace is active (a call here is the outermost jit of its program)."""
-    from jax._src import core  # no public API says this; jax has had it since 0.4
-
-    return core.trace_state_clean()
+    return _core.trace_state_clean()
 
 
 class _Jit:
@@ -54,18 +53,21 @@ class _Jit:
     with XLA's defaults under a top-level ``vmap``/``grad``. The optioned jit is made at its
     first use because checking the options starts JAX's backend, which must not happen at
     import (``cli.split_host`` sets the number of host devices before it starts). Other
-    attributes (``lower``, ``trace``, ``eval_shape``, ...) are the optioned jit's.
+    attributes (``lower``, ``trace``, ``eval_shape``, ...) are the optioned jit's. A
+    ``compiler_options`` argument adds to (or overrides) the library's, top-level only.
     """
 
     def __init__(self, fn, kwargs):
         functools.update_wrapper(self, fn, updated=())  # not fn's __dict__ (fn may be a _Jit)
+        kwargs = dict(kwargs)  # a decorator's kwargs may serve several functions
+        self._extra = kwargs.pop("compiler_options", None) or {}
         self._fn, self._kwargs = fn, kwargs
         self._plain = jax.jit(fn, **kwargs)
         self._optioned_jit = None
 
     def _optioned(self):
         if self._optioned_jit is None:  # two threads racing here make two jits of one trace
-            options = compiler_options()
+            options = {**compiler_options(), **self._extra}
             self._optioned_jit = (
                 jax.jit(self._fn, compiler_options=options, **self._kwargs)
                 if options
@@ -88,13 +90,14 @@ class _Jit:
             self._optioned_jit.clear_cache()
 
     def __getattr__(self, name):  # only for names the wrapper itself lacks
-        if name.startswith("__") or name in ("_fn", "_kwargs", "_plain", "_optioned_jit"):
+        if name.startswith("__") or name in ("_fn", "_kwargs", "_extra", "_plain", "_optioned_jit"):
             raise AttributeError(name)
         return getattr(self._optioned(), name)
 
 
 def jit(fn=None, /, **kwargs):
-    """``jax.jit`` with the library's compiler options (same arguments; usable as a decorator).
+    """``jax.jit`` with the library's compiler options (same arguments; usable as a decorator;
+    ``compiler_options`` given here are added to the library's).
 
     The options apply where the call is the outermost jit of its program; inside another
     trace it is a plain ``jax.jit`` (see :class:`_Jit`).
