@@ -5,9 +5,14 @@ NumPy reference, side by side in one run, for batch sizes from 1 up to --max-bat
     python benchmarks/bench_evaluate.py --max-batch 65536    # on a GPU (--threads 9: compile
                                                              # all sizes at once)
     [--batches 1024 65536] [--chain-unroll full|N]  [--name NAME --out-dir DIR]
+    [--xla-defaults] [--versus-xla-math] [--try-option xla_OPTION=VALUE ...]
+    [--try-options-together]
 
 Also counts the work of one gait evaluation (XLA's FLOP count of the program before
-optimisation, the joint loop unrolled) and reports the achieved FLOP rate. Writes
+optimisation, the joint loop unrolled) and reports the achieved FLOP rate. --xla-defaults and
+--versus-xla-math and --try-option time other compilations of each batch (XLA's defaults; jnp's
+sin, cos, atan2 and acos instead of vecmath's; the library's options plus one more) against the
+library's program, calls interleaved, and compare their scores. Writes
 benchmarks/results/evaluate_<platform>.json (after every batch size).
 """
 
@@ -26,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
 
-from naogait_jax import reference, xla_options  # noqa: E402
+from naogait_jax import reference, vecmath, xla_options  # noqa: E402
 from naogait_jax.objectives import _evaluate_batch, evaluate_one  # noqa: E402
 from naogait_jax.params import DEFAULT_CONFIG, PARAM_BOUNDS, GaitParams  # noqa: E402
 
@@ -58,24 +63,68 @@ def _work_per_gait() -> dict:
     and fusions that recompute their producers inflate it.)"""
     from naogait_jax import kinematics
 
-    saved = kinematics._CHAIN_UNROLL
-    kinematics._CHAIN_UNROLL = True
+    saved = kinematics._CHAIN_UNROLL, vecmath._ENABLED
+    # jnp's sin, cos, atan2, acos: one transcendental each, as the algorithm needs (vecmath's
+    # polynomials spend about 1.1 MFLOP a gait more on them; counting those would flatter it).
+    kinematics._CHAIN_UNROLL, vecmath._ENABLED = True, False
     try:
         jax.clear_caches()
         # Lowered for the CPU: some GPU backends count nothing before optimisation.
         x = jax.device_put(_population(1), jax.devices("cpu")[0])
         cost = _cost(jax.jit(_batch_fn).lower(x))
     finally:
-        kinematics._CHAIN_UNROLL = saved
+        kinematics._CHAIN_UNROLL, vecmath._ENABLED = saved
         jax.clear_caches()
     return {"flops": cost["flops"], "transcendentals": cost["transcendentals"]}
 
 
-def _versus_xla_defaults(compiled, x, repeat: int) -> dict:
-    """The library's program against the same batch compiled with XLA's defaults, calls
-    interleaved so that both see the same machine (a shared one drifts by tens of percent)."""
-    plain, compile_s = aot_compile(_batch_fn, x, library_options=False)
-    progs = {"library": compiled, "defaults": plain}
+def _option_value(text: str):
+    """An XLA option's value from the command line: true/false, an integer, else the string."""
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    try:
+        return int(text)
+    except ValueError:
+        return text
+
+
+def _parse_option(text: str) -> tuple[str, dict]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.startswith("xla_"):
+        raise argparse.ArgumentTypeError(f"expected xla_OPTION=VALUE, got {text!r}")
+    return text, {key: _option_value(value)}
+
+
+def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
+    """The library's program against the same batch compiled otherwise, calls interleaved so that
+    all see the same machine (a shared one drifts by tens of percent).
+
+    variants: name -> (library_options, extra compiler options, vecmath): "defaults" = (False,
+    {}, True) is XLA's defaults; vecmath False traces with jnp's sin, cos, atan2 and acos instead
+    of `naogait_jax.vecmath`'s. Returns name -> speed-up and how far its scores differ.
+    """
+
+    def build(item):
+        lib, extra, vec = item
+        return aot_compile(_batch_fn, x, library_options=lib, compiler_options=extra)
+
+    def build_traced_apart(item):  # a module switch read at trace time: alone, caches cleared
+        saved = vecmath._ENABLED
+        vecmath._ENABLED = item[2]
+        jax.clear_caches()
+        try:
+            return build(item)
+        finally:
+            vecmath._ENABLED = saved
+            jax.clear_caches()
+
+    built = {k: build_traced_apart(v) for k, v in variants.items() if not v[2]}
+    same_trace = {k: v for k, v in variants.items() if v[2]}
+    with ThreadPoolExecutor(max_workers=max(threads, 1)) as ex:
+        built.update(zip(same_trace, ex.map(build, same_trace.values()), strict=True))
+    built = {k: built[k] for k in variants}
+    progs = {"library": compiled, **{k: c for k, (c, _) in built.items()}}
     outs = {k: [np.asarray(a) for a in jax.block_until_ready(c(x))] for k, c in progs.items()}
     samples = {k: [] for k in progs}
     for _ in range(max(repeat, 3)):
@@ -84,22 +133,29 @@ def _versus_xla_defaults(compiled, x, repeat: int) -> dict:
             jax.block_until_ready(c(x))
             samples[k].append(time.perf_counter() - t0)
     rate = {k: x.shape[0] / float(np.median(v)) for k, v in samples.items()}
-    (a, va), (b, vb) = outs["library"], outs["defaults"]
-    rel = np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-6), axis=1)
-    feasible = (va == 0) & (vb == 0)
-    return {
-        "compile_s": compile_s,
-        "library_gaits_per_s": rate["library"],
-        "defaults_gaits_per_s": rate["defaults"],
-        "speedup": rate["library"] / rate["defaults"],
-        # the sums' order changes: float32 rounding, amplified in infeasible (unreachable) gaits
-        "max_rel_diff_objectives": float(rel.max()),
-        "max_rel_diff_objectives_feasible": float(rel[feasible].max()) if feasible.any() else None,
-        "feasible_both": int(feasible.sum()),
-        "feasible_differs": int(((va == 0) != (vb == 0)).sum()),
-        # relative above 1, absolute below
-        "max_diff_violation": float(np.max(np.abs(va - vb) / np.maximum(np.abs(vb), 1.0))),
-    }
+    a, va = outs["library"]
+    result = {}
+    for k in variants:
+        b, vb = outs[k]
+        rel = np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-6), axis=1)
+        feasible = (va == 0) & (vb == 0)
+        result[k] = {
+            "compile_s": built[k][1],
+            "library_gaits_per_s": rate["library"],
+            "variant_gaits_per_s": rate[k],
+            "library_over_variant": rate["library"] / rate[k],
+            # e.g. the sums' order changes: float32 rounding, amplified in infeasible
+            # (unreachable) gaits
+            "max_rel_diff_objectives": float(rel.max()),
+            "max_rel_diff_objectives_feasible": (
+                float(rel[feasible].max()) if feasible.any() else None
+            ),
+            "feasible_both": int(feasible.sum()),
+            "feasible_differs": int(((va == 0) != (vb == 0)).sum()),
+            # relative above 1, absolute below
+            "max_diff_violation": float(np.max(np.abs(va - vb) / np.maximum(np.abs(vb), 1.0))),
+        }
+    return result
 
 
 def main(argv=None) -> int:
@@ -121,6 +177,33 @@ def main(argv=None) -> int:
         help="also time each batch compiled with XLA's default options instead of the library's"
         " (naogait_jax.xla_options), calls interleaved with the library's program",
     )
+    ap.add_argument(
+        "--versus-xla-math",
+        action="store_true",
+        help="also time each batch traced with jnp's sin, cos, atan2 and acos (XLA's own"
+        " routines) instead of naogait_jax.vecmath's, calls interleaved",
+    )
+    ap.add_argument(
+        "--vecmath-platforms",
+        default=None,
+        help="comma-separated backends whose float32 sin, cos, atan2, acos come from"
+        " naogait_jax.vecmath (default: the library's, cpu)",
+    )
+    ap.add_argument(
+        "--try-option",
+        type=_parse_option,
+        action="append",
+        default=[],
+        metavar="xla_OPTION=VALUE",
+        help="also time each batch compiled with this XLA option added to the library's, calls"
+        " interleaved (repeatable: one program per option; 'A=1,B=2' is not split, give"
+        " --try-options-together for a set)",
+    )
+    ap.add_argument(
+        "--try-options-together",
+        action="store_true",
+        help="compile the --try-option options as one set instead of one program each",
+    )
     ap.add_argument("--name", default=None, help="record name (default evaluate_<platform>)")
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
     args = ap.parse_args(argv)
@@ -133,6 +216,16 @@ def main(argv=None) -> int:
             kinematics._CHAIN_UNROLL = int(args.chain_unroll)
         else:
             ap.error(f"--chain-unroll must be 'full' or a count >= 1, got {args.chain_unroll!r}")
+    variants = {"defaults": (False, {}, True)} if args.xla_defaults else {}
+    if args.versus_xla_math:
+        variants["xla_math"] = (True, {}, False)
+    if args.try_option and args.try_options_together:
+        together = {k: v for _, o in args.try_option for k, v in o.items()}
+        variants[",".join(n for n, _ in args.try_option)] = (True, together, True)
+    else:
+        variants.update({n: (True, o, True) for n, o in args.try_option})
+    if args.vecmath_platforms is not None:
+        vecmath._PLATFORMS = tuple(p for p in args.vecmath_platforms.split(",") if p)
     env = print_environment()
     rows = []
 
@@ -169,6 +262,7 @@ def main(argv=None) -> int:
         "env": env,
         "config": DEFAULT_CONFIG.to_dict(),
         "chain_unroll": kinematics._chain_unroll(),
+        "vecmath_platforms": list(vecmath._PLATFORMS),
         "work_per_gait": work,
         "reference_s_per_gait": ref_s,
         "python_loop_s_per_gait": loop_s,
@@ -200,8 +294,15 @@ def main(argv=None) -> int:
             "vs_reference": rate * ref_s,
             "vs_python_loop": rate * loop_s,
         }
-        if args.xla_defaults:
-            row["xla_defaults"] = _versus_xla_defaults(compiled, x, args.repeat)
+        if variants:
+            versus = _versus(compiled, x, args.repeat, variants, args.threads)
+            if args.xla_defaults:
+                d = versus.pop("defaults")
+                d["defaults_gaits_per_s"] = d.pop("variant_gaits_per_s")
+                d["speedup"] = d.pop("library_over_variant")
+                row["xla_defaults"] = d
+            if versus:
+                row["options"] = versus
         rows.append(row)
         print(
             f"batch {batch:6d}: {rate:12.1f} gaits/s  x{row['vs_reference']:7.1f} reference"
@@ -209,6 +310,14 @@ def main(argv=None) -> int:
             f"  (compile {compile_s:.1f} s)",
             flush=True,
         )
+        for k, d in row.get("options", {}).items():
+            print(
+                f"              {k}: {d['variant_gaits_per_s']:10.1f} gaits/s against"
+                f" {d['library_gaits_per_s']:10.1f} (interleaved;"
+                f" x{1 / d['library_over_variant']:.3f},"
+                f" objectives differ by {d['max_rel_diff_objectives']:.1e} relative)",
+                flush=True,
+            )
         if args.xla_defaults:
             d = row["xla_defaults"]
             print(

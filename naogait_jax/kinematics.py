@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from naogait_jax import robot
+from naogait_jax import robot, vecmath
 from naogait_jax.small_linalg import mm, mv, t_add, t_cross, t_mm, t_mv, t_scale
 
 Array = jnp.ndarray
@@ -38,14 +38,14 @@ def _check_side(side: str) -> float:
 
 def rot_x(a: Array) -> Array:
     """(3, 3) rotation about x by angle a [rad]."""
-    c, s = jnp.cos(a), jnp.sin(a)
+    c, s = vecmath.cos(a), vecmath.sin(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return jnp.stack([jnp.stack([o, z, z]), jnp.stack([z, c, -s]), jnp.stack([z, s, c])])
 
 
 def rot_y(a: Array) -> Array:
     """(3, 3) rotation about y by angle a [rad]."""
-    c, s = jnp.cos(a), jnp.sin(a)
+    c, s = vecmath.cos(a), vecmath.sin(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
 
@@ -57,7 +57,7 @@ def rot_axis(axis: Array, a: Array) -> Array:
         [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]],
         dtype=axis.dtype,
     )
-    return jnp.eye(3, dtype=axis.dtype) + jnp.sin(a) * k + (1.0 - jnp.cos(a)) * mm(k, k)
+    return jnp.eye(3, dtype=axis.dtype) + vecmath.sin(a) * k + (1.0 - vecmath.cos(a)) * mm(k, k)
 
 
 def _joint_rotation(axis: np.ndarray, a: Array) -> Array:
@@ -81,8 +81,8 @@ def dh_transform(theta: Array, d: Array, a: Array, alpha: Array) -> Array:
 
     theta, alpha [rad]; d, a [m]. This is the matrix the seed prints (standard D-H).
     """
-    ct, st = jnp.cos(theta), jnp.sin(theta)
-    ca, sa = jnp.cos(alpha), jnp.sin(alpha)
+    ct, st = vecmath.cos(theta), vecmath.sin(theta)
+    ca, sa = vecmath.cos(alpha), vecmath.sin(alpha)
     z, o = jnp.zeros_like(ct), jnp.ones_like(ct)
     return jnp.stack(
         [
@@ -167,27 +167,27 @@ def _leg_ik_core(p_rel, R_rel, side: str, hip_yaw_pitch):
     dist_c = jnp.clip(dist, d_min, d_max)
     c_knee = (dist_c**2 - lt**2 - ls**2) / (2.0 * lt * ls)
     c_knee = jnp.clip(c_knee, -1.0 + _KNEE_COS_MARGIN, 1.0 - _KNEE_COS_MARGIN)
-    knee = jnp.arccos(c_knee)  # >= 0: NAO's knee bends backwards (positive KneePitch)
+    knee = vecmath.acos(c_knee)  # >= 0: NAO's knee bends backwards (positive KneePitch)
 
     # HipRoll tilts the leg plane about x: the ankle lies at (x, -sin(q1) v, cos(q1) v), v < 0.
     lateral = jnp.sqrt(p[1] ** 2 + p[2] ** 2 + _EPS**2)
     py_safe = jnp.where(lateral > 1e-7, p[1], 0.0)
     pz_safe = jnp.where(lateral > 1e-7, p[2], -1.0)
-    hip_roll = jnp.arctan2(py_safe, -pz_safe)
+    hip_roll = vecmath.atan2(py_safe, -pz_safe)
     # In the leg plane, a rotation Ry(a) turns a vector's angle from straight down by -a.
-    ang_target = jnp.arctan2(p[0], lateral)
-    ang_leg = jnp.arctan2(-ls * jnp.sin(knee), lt + ls * jnp.cos(knee))
+    ang_target = vecmath.atan2(p[0], lateral)
+    ang_leg = vecmath.atan2(-ls * vecmath.sin(knee), lt + ls * vecmath.cos(knee))
     hip_pitch = ang_leg - ang_target
 
     # Orientation: R = Rx(q1) Ry(q2 + q3 + q4) Rx(q5); M = Rx(-q1) R, rows 1 and 2 mix.
-    c1, s1 = jnp.cos(hip_roll), jnp.sin(hip_roll)
+    c1, s1 = vecmath.cos(hip_roll), vecmath.sin(hip_roll)
     m00, m11, m12 = R[0][0], c1 * R[1][1] + s1 * R[2][1], c1 * R[1][2] + s1 * R[2][2]
     m20 = -s1 * R[1][0] + c1 * R[2][0]
-    pitch_sum = jnp.arctan2(-m20, m00 + 0.0 * m20)
-    ankle_roll = jnp.arctan2(-m12, m11)
+    pitch_sum = vecmath.atan2(-m20, m00 + 0.0 * m20)
+    ankle_roll = vecmath.atan2(-m12, m11)
     ankle_pitch = pitch_sum - hip_pitch - knee
     # Wrap the ankle pitch into (-pi, pi] so it is comparable with joint limits.
-    ankle_pitch = jnp.arctan2(jnp.sin(ankle_pitch), jnp.cos(ankle_pitch))
+    ankle_pitch = vecmath.atan2(vecmath.sin(ankle_pitch), vecmath.cos(ankle_pitch))
     hyp = jnp.zeros_like(knee) + hip_yaw_pitch
     return [hyp, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll], out_of_reach
 
@@ -287,7 +287,7 @@ def _rotation_tuple(axis: np.ndarray, a: Array):
     is_x, is_y = np.array_equal(axis, [1.0, 0.0, 0.0]), np.array_equal(axis, [0.0, 1.0, 0.0])
     if not (is_x or is_y):
         return _rotation_about(tuple(float(v) for v in axis), a)
-    c, s = jnp.cos(a), jnp.sin(a)
+    c, s = vecmath.cos(a), vecmath.sin(a)
     if is_x:
         return ((1.0, 0.0, 0.0), (0.0, c, -s), (0.0, s, c))
     return ((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c))
@@ -315,7 +315,7 @@ class LinkMotion(NamedTuple):
 
 def _rotation_about(axis, a):
     """Rodrigues rotation (tuple rows) about a unit axis given as a 3-tuple of scalars."""
-    c, s = jnp.cos(a), jnp.sin(a)
+    c, s = vecmath.cos(a), vecmath.sin(a)
     x, y, w = axis
     k = 1.0 - c
     return (
