@@ -61,6 +61,10 @@ def _use_fast(x: Array) -> bool:
     return _ENABLED and jnp.result_type(x) == jnp.float32 and jax.default_backend() in _PLATFORMS
 
 
+# The polynomials are jitted: a jitted function's trace, and its batched and differentiated
+# forms, are cached per argument shape, so the pipeline's dozens of calls (under vmap and nested
+# jvp) trace them once instead of once a call (tracing had grown by 1.4 s a program).
+@jax.jit
 def _sincos32(x: Array) -> tuple[Array, Array]:
     ax = jnp.minimum(jnp.abs(x), _REDUCE_MAX)
     # j: the octant rounded up to even (Cephes), so |r| <= pi/4; no remainder op (a scalar call).
@@ -112,14 +116,19 @@ def _atan01(t: Array) -> Array:
     return u + u * z * _poly(z, _ATAN) + jnp.where(mid, np.float32(np.pi / 4), 0.0)
 
 
-@jax.custom_jvp
-def _atan2_32(y: Array, x: Array) -> Array:
+@jax.jit
+def _atan2_poly(y: Array, x: Array) -> Array:
     ay, ax = jnp.abs(y), jnp.abs(x)
     lo, hi = jnp.minimum(ay, ax), jnp.maximum(ay, ax)
     a = _atan01(lo / jnp.where(hi > 0.0, hi, 1.0))
     a = jnp.where(ay > ax, np.float32(np.pi / 2) - a, a)
     a = jnp.where(jnp.signbit(x), np.float32(np.pi) - a, a)  # atan2(+-0, -0) = +-pi, as jnp
     return jnp.where(jnp.signbit(y), -a, a)
+
+
+@jax.custom_jvp
+def _atan2_32(y: Array, x: Array) -> Array:
+    return _atan2_poly(y, x)
 
 
 @_atan2_32.defjvp
@@ -135,8 +144,8 @@ def _asin_half(s: Array) -> Array:
     return s + s * z * _poly(z, _ASIN)
 
 
-@jax.custom_jvp
-def _acos32(x: Array) -> Array:
+@jax.jit
+def _acos_poly(x: Array) -> Array:
     ax = jnp.minimum(jnp.abs(x), 1.0)
     big = ax > 0.5
     # acos(a) = 2 asin(sqrt((1 - a) / 2)) above 0.5, pi/2 - asin(a) below; acos(-a) = pi - acos(a)
@@ -144,6 +153,11 @@ def _acos32(x: Array) -> Array:
     p = _asin_half(s)
     a = jnp.where(big, 2.0 * p, np.float32(np.pi / 2) - p)
     return jnp.where(x < 0.0, np.float32(np.pi) - a, a)
+
+
+@jax.custom_jvp
+def _acos32(x: Array) -> Array:
+    return _acos_poly(x)
 
 
 @_acos32.defjvp
