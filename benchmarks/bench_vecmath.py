@@ -22,7 +22,7 @@ from _timing import aot_compile, measure, print_environment, write_record  # noq
 
 from naogait_jax import vecmath  # noqa: E402
 
-# name -> (jnp's, vecmath's or None, float64 NumPy); each takes x in [-3, 3] and y in [-3, 3].
+# name -> (jnp's, vecmath's or None, float64 NumPy); each takes x and y in [-3, 3].
 # vecmath's polynomials are called directly, so any backend times them (the library itself uses
 # them for float32 on the CPU only).
 FUNCTIONS = {
@@ -31,10 +31,12 @@ FUNCTIONS = {
     "sin": (lambda x, y: jnp.sin(x), lambda x, y: vecmath._sin32(x), lambda x, y: np.sin(x)),
     "cos": (lambda x, y: jnp.cos(x), lambda x, y: vecmath._cos32(x), lambda x, y: np.cos(x)),
     "atan2": (jnp.arctan2, vecmath._atan2_32, np.arctan2),
+    # acos takes u = x / 3 rounded to float32 on the host (in [-1, 1]), so the error measured
+    # is the function's, not that of rounding its argument near +-1
     "acos": (
-        lambda x, y: jnp.arccos(x / 3.0),
-        lambda x, y: vecmath._acos32(x / 3.0),
-        lambda x, y: np.arccos(x / 3.0),
+        lambda u, y: jnp.arccos(u),
+        lambda u, y: vecmath._acos32(u),
+        lambda u, y: np.arccos(u),
     ),
 }
 
@@ -51,17 +53,17 @@ def main(argv=None) -> int:
     env = print_environment()
     rng = np.random.default_rng(0)
     x, y = (rng.uniform(-3.0, 3.0, args.size).astype(np.float32) for _ in range(2))
-    exact_args = (x.astype(np.float64), y.astype(np.float64))
-    xd, yd = jnp.asarray(x), jnp.asarray(y)
     rows = {}
     for name, (jnp_fn, vec_fn, exact_fn) in FUNCTIONS.items():
-        exact = exact_fn(*exact_args)
+        first = (x / np.float32(3.0)).astype(np.float32) if name == "acos" else x
+        exact = exact_fn(first.astype(np.float64), y.astype(np.float64))
+        xd, yd = jnp.asarray(first), jnp.asarray(y)
         row = {}
         for which, fn in (("jnp", jnp_fn), ("vecmath", vec_fn)):
             if fn is None:
                 continue
             compiled, compile_s = aot_compile(fn, xd, yd)
-            t = measure(lambda i, c=compiled: c(xd, yd), warmup=2, repeat=args.repeat)
+            t = measure(lambda i, c=compiled, a=xd, b=yd: c(a, b), warmup=2, repeat=args.repeat)
             err = np.max(np.abs(np.asarray(compiled(xd, yd), np.float64) - exact))
             row[which] = {
                 "ns_per_element": 1e9 * t.median_s / args.size,
