@@ -8,12 +8,14 @@ Cephes library (S. L. Moshier): a range reduction, then a fixed minimax polynomi
 and no loops, so XLA vectorises them like any other arithmetic.
 
 * float32 arguments on the CPU get these; float64 arguments (x64 runs, the references) and
-  other backends get jnp's own functions (the GPU has fast vectorised ones of its own).
+  other backends get jnp's own functions (a GPU computes those per element in parallel
+  anyway).
 * Accuracy, float32 against float64 NumPy (tests/test_vecmath.py): a few float32 ulps, at most
-  4e-7 absolute for |x| <= 100 (sin, cos), 5e-7 for atan2 and acos.
-* sin and cos are accurate for |x| < 8192 (the reduction's limit; joint angles are a few rad);
-  beyond it they stay finite and in [-1, 1] but lose accuracy. acos clamps its argument to
-  [-1, 1] instead of returning NaN (callers clamp first anyway).
+  4e-7 absolute for |x| <= 8192 (sin, cos), 5e-7 for atan2 and acos.
+* sin and cos serve |x| <= 8192 (the reduction's limit; joint angles are a few rad) and return
+  NaN beyond it, for inf and for NaN (jnp's are accurate beyond it; the fast path says so rather
+  than answer wrongly). acos clamps its argument to [-1, 1] instead of returning NaN (callers
+  clamp first anyway).
 * Derivatives: custom JVP rules with the formulas JAX uses for its own functions (so nested
   forward-mode derivatives, as in `plan.walk_state`, match jnp's to rounding).
 
@@ -36,15 +38,15 @@ _SIN = (-1.9515295891e-4, 8.3321608736e-3, -1.6666654611e-1)
 _COS = (2.443315711809948e-5, -1.388731625493765e-3, 4.166664568298827e-2)
 _REDUCE_MAX = 8192.0
 # Cephes atanf and asinf.
-_TAN_3PI_8, _TAN_PI_8 = 2.414213562373095, 0.4142135623730950
+_TAN_PI_8 = 0.4142135623730950
 _ATAN = (8.05374449538e-2, -1.38776856032e-1, 1.99777106478e-1, -3.33329491539e-1)
 _ASIN = (4.2163199048e-2, 2.4181311049e-2, 4.5470025998e-2, 7.4953002686e-2, 1.6666752422e-1)
 
 
 def _poly(z: Array, coeffs: tuple[float, ...]) -> Array:
-    """Horner's rule, highest coefficient first."""
-    acc = jnp.asarray(coeffs[0], z.dtype)
-    for c in coeffs[1:]:
+    """Horner's rule, highest coefficient first (Python floats: z's dtype and weak type stay)."""
+    acc = coeffs[0] * z + coeffs[1]
+    for c in coeffs[2:]:
         acc = acc * z + c
     return acc
 
@@ -55,10 +57,14 @@ _ENABLED = True
 _PLATFORMS = ("cpu",)
 
 
-def _use_fast(x: Array) -> bool:
+def _fast_dtype(dtype) -> bool:
     # Decided while tracing: the dtype is static, and the library's programs run on the default
     # backend (as objectives._evaluate_local assumes too).
-    return _ENABLED and jnp.result_type(x) == jnp.float32 and jax.default_backend() in _PLATFORMS
+    return _ENABLED and dtype == jnp.float32 and jax.default_backend() in _PLATFORMS
+
+
+def _use_fast(x: Array) -> bool:
+    return _fast_dtype(jnp.result_type(x))
 
 
 # The polynomials are jitted: a jitted function's trace, and its batched and differentiated
@@ -71,7 +77,6 @@ def _sincos32(x: Array) -> tuple[Array, Array]:
     k = jnp.floor((jnp.floor(ax * _FOUR_OVER_PI) + 1.0) * 0.5)
     j = 2.0 * k
     r = ((ax - j * _DP1) - j * _DP2) - j * _DP3
-    r = jnp.clip(r, -1.0, 1.0)  # only beyond _REDUCE_MAX does r leave [-pi/4, pi/4]
     z = r * r
     s = r + r * z * _poly(z, _SIN)
     c = 1.0 - 0.5 * z + z * z * _poly(z, _COS)
@@ -81,7 +86,9 @@ def _sincos32(x: Array) -> tuple[Array, Array]:
     cos_ax = jnp.where(odd, s, c)
     sin_ax = jnp.where(quadrant >= 2.0, -sin_ax, sin_ax)
     cos_ax = jnp.where((quadrant == 1.0) | (quadrant == 2.0), -cos_ax, cos_ax)
-    return jnp.where(jnp.signbit(x), -sin_ax, sin_ax), cos_ax
+    out = ~(jnp.abs(x) <= _REDUCE_MAX)  # beyond the reduction's limit, inf and NaN
+    sin_x = jnp.where(out, jnp.nan, jnp.where(jnp.signbit(x), -sin_ax, sin_ax))
+    return sin_x, jnp.where(out, jnp.nan, cos_ax)
 
 
 @jax.custom_jvp
@@ -113,7 +120,7 @@ def _atan01(t: Array) -> Array:
     mid = t > _TAN_PI_8
     u = jnp.where(mid, (t - 1.0) / (t + 1.0), t)
     z = u * u
-    return u + u * z * _poly(z, _ATAN) + jnp.where(mid, np.float32(np.pi / 4), 0.0)
+    return u + u * z * _poly(z, _ATAN) + jnp.where(mid, np.pi / 4, 0.0)
 
 
 @jax.jit
@@ -121,8 +128,8 @@ def _atan2_poly(y: Array, x: Array) -> Array:
     ay, ax = jnp.abs(y), jnp.abs(x)
     lo, hi = jnp.minimum(ay, ax), jnp.maximum(ay, ax)
     a = _atan01(lo / jnp.where(hi > 0.0, hi, 1.0))
-    a = jnp.where(ay > ax, np.float32(np.pi / 2) - a, a)
-    a = jnp.where(jnp.signbit(x), np.float32(np.pi) - a, a)  # atan2(+-0, -0) = +-pi, as jnp
+    a = jnp.where(ay > ax, np.pi / 2 - a, a)
+    a = jnp.where(jnp.signbit(x), np.pi - a, a)  # atan2(+-0, -0) = +-pi, as jnp
     return jnp.where(jnp.signbit(y), -a, a)
 
 
@@ -151,8 +158,8 @@ def _acos_poly(x: Array) -> Array:
     # acos(a) = 2 asin(sqrt((1 - a) / 2)) above 0.5, pi/2 - asin(a) below; acos(-a) = pi - acos(a)
     s = jnp.where(big, jnp.sqrt(0.5 * (1.0 - ax)), ax)
     p = _asin_half(s)
-    a = jnp.where(big, 2.0 * p, np.float32(np.pi / 2) - p)
-    return jnp.where(x < 0.0, np.float32(np.pi) - a, a)
+    a = jnp.where(big, 2.0 * p, np.pi / 2 - p)
+    return jnp.where(x < 0.0, np.pi - a, a)
 
 
 @jax.custom_jvp
@@ -166,27 +173,35 @@ def _acos32_jvp(primals, tangents):
     return _acos32(x), -t * jax.lax.rsqrt(1.0 - x * x)  # JAX's rule for acos
 
 
+def _as_jax(x) -> Array:
+    # jnp.array (a copy), not jnp.asarray: under vmap a NumPy array the enclosing jit closes over
+    # stays a NumPy value inside the batch tracer, and jax 0.10's custom_jvp batching rejects it
+    # ("non-canonical constant"); the copy is a jax value (and costs nothing once compiled).
+    return jnp.array(x)
+
+
 def sin(x: Array) -> Array:
     """sin(x) [x in rad]; elementwise."""
-    x = jnp.asarray(x)
+    x = _as_jax(x)
     return _sin32(x) if _use_fast(x) else jnp.sin(x)
 
 
 def cos(x: Array) -> Array:
     """cos(x) [x in rad]; elementwise."""
-    x = jnp.asarray(x)
+    x = _as_jax(x)
     return _cos32(x) if _use_fast(x) else jnp.cos(x)
 
 
 def atan2(y: Array, x: Array) -> Array:
     """atan2(y, x) in [-pi, pi] [rad], as jnp.arctan2; broadcasts."""
-    y, x = jnp.broadcast_arrays(jnp.asarray(y), jnp.asarray(x))
-    if _use_fast(y) and _use_fast(x):
+    dtype = jnp.result_type(y, x)  # a Python float beside float32 stays float32, x64 or not
+    if _fast_dtype(dtype):
+        y, x = jnp.broadcast_arrays(jnp.array(y, dtype), jnp.array(x, dtype))
         return _atan2_32(y, x)
-    return jnp.arctan2(y, x)
+    return jnp.arctan2(_as_jax(y), _as_jax(x))
 
 
 def acos(x: Array) -> Array:
     """acos(x) in [0, pi] [rad]; elementwise (the fast path clamps x to [-1, 1])."""
-    x = jnp.asarray(x)
+    x = _as_jax(x)
     return _acos32(x) if _use_fast(x) else jnp.arccos(x)

@@ -11,12 +11,16 @@ from naogait_jax import vecmath
 
 RNG = np.random.default_rng(0)
 ANGLES = np.concatenate(
-    [RNG.uniform(-100.0, 100.0, 20_000), np.linspace(-7.0, 7.0, 20_001), [0.0, -0.0]]
+    [
+        RNG.uniform(-100.0, 100.0, 20_000),
+        RNG.uniform(-8192.0, 8192.0, 20_000),  # the whole range the reduction serves
+        np.linspace(-7.0, 7.0, 20_001),
+        [0.0, -0.0, 8192.0, -8192.0],
+    ]
 ).astype(np.float32)
 PI32 = float(np.float32(np.pi))  # just above pi
 fast = pytest.mark.skipif(
-    jax.default_backend() != "cpu" or jax.config.jax_enable_x64,
-    reason="the polynomial versions serve float32 on the CPU",
+    jax.default_backend() != "cpu", reason="the polynomial versions serve float32 on the CPU"
 )
 
 
@@ -40,7 +44,9 @@ def test_atan2_matches_float64_and_its_signed_zeros() -> None:
     assert _err(jax.jit(vecmath.atan2)(y, x), exact) < 5e-7
     zeros = np.array([0.0, -0.0], np.float32)
     yy, xx = (a.ravel() for a in np.meshgrid(zeros, np.array([0.0, -0.0, 1.0, -1.0], np.float32)))
-    np.testing.assert_array_equal(vecmath.atan2(yy, xx), np.arctan2(yy, xx))  # incl. the signs
+    got, want = np.asarray(vecmath.atan2(yy, xx)), np.arctan2(yy, xx)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(np.signbit(got), np.signbit(want))  # -0 is not +0 here
 
 
 @fast
@@ -52,11 +58,10 @@ def test_acos_matches_float64_and_clamps() -> None:
 
 
 @fast
-def test_huge_arguments_stay_finite_and_bounded() -> None:
-    x = np.float32([1e4, -3e7, 1e30, -3.4e38])
-    s, c = np.asarray(vecmath.sin(x)), np.asarray(vecmath.cos(x))
-    assert np.all(np.isfinite(s)) and np.all(np.abs(s) <= 1.0)
-    assert np.all(np.isfinite(c)) and np.all(np.abs(c) <= 1.0)
+def test_sin_cos_beyond_the_reduction_are_nan_not_wrong() -> None:
+    x = np.float32([8193.0, -3e7, 3.4e38, np.inf, -np.inf, np.nan])
+    assert np.all(np.isnan(vecmath.sin(x))) and np.all(np.isnan(vecmath.cos(x)))
+    assert np.isnan(jax.grad(vecmath.sin)(np.float32(np.inf)))
 
 
 @fast
@@ -75,10 +80,12 @@ def test_derivatives_match_jnp_to_second_order() -> None:
     for f, g in ((vecmath.sin, jnp.sin), (vecmath.cos, jnp.cos), (vecmath.acos, jnp.arccos)):
         d2 = lambda h: jax.vmap(jax.grad(jax.grad(h)))(x)
         np.testing.assert_allclose(d2(f), d2(g), rtol=2e-5, atol=2e-6)
-    gx = 0.5 + x * x
-    a = jax.vmap(jax.grad(vecmath.atan2, argnums=(0, 1)))(x, gx)
-    b = jax.vmap(jax.grad(jnp.arctan2, argnums=(0, 1)))(x, gx)
-    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    for gx in (0.5 + x * x, -0.5 - x * x):  # both half-planes
+        for order in (jax.grad, lambda f, **k: jax.grad(jax.grad(f, **k), argnums=k["argnums"])):
+            for arg in (0, 1):
+                a = jax.vmap(order(vecmath.atan2, argnums=arg))(x, gx)
+                b = jax.vmap(order(jnp.arctan2, argnums=arg))(x, gx)
+                np.testing.assert_allclose(a, b, rtol=2e-5, atol=2e-6)
 
 
 def test_float64_uses_jnp() -> None:
@@ -97,3 +104,22 @@ def test_atan2_inverts_sin_cos(a: float) -> None:
     # -pi and pi are the same angle
     assert abs(back - a) < 1e-6 or abs(abs(back - a) - 2 * np.pi) < 1e-6
     assert abs(float(vecmath.sin(a32)) ** 2 + float(vecmath.cos(a32)) ** 2 - 1.0) < 6e-7
+
+
+@fast
+def test_numpy_constant_under_vmap_in_jit() -> None:
+    # jax 0.10's custom_jvp batching rejected a closed-over NumPy array there.
+    from naogait_jax import kinematics
+
+    x = np.linspace(-1.0, 1.0, 5, dtype=np.float32)
+    np.testing.assert_allclose(
+        jax.jit(lambda: jax.vmap(kinematics.rot_x)(x))()[:, 1, 1], np.cos(x), atol=1e-6
+    )
+    acos = jax.jit(lambda: jax.vmap(vecmath.acos)(x))()
+    np.testing.assert_allclose(acos, np.arccos(x), atol=1e-6)
+
+
+def test_python_scalars_stay_weakly_typed() -> None:
+    # as jnp's: 0.5 beside a float16 array gives float16
+    for f in (vecmath.sin, vecmath.cos, vecmath.acos):
+        assert (f(0.5) * jnp.ones(2, jnp.float16)).dtype == jnp.float16
