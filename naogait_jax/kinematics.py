@@ -38,14 +38,14 @@ def _check_side(side: str) -> float:
 
 def rot_x(a: Array) -> Array:
     """(3, 3) rotation about x by angle a [rad]."""
-    c, s = vecmath.cos(a), vecmath.sin(a)
+    c, s = jnp.cos(a), jnp.sin(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return jnp.stack([jnp.stack([o, z, z]), jnp.stack([z, c, -s]), jnp.stack([z, s, c])])
 
 
 def rot_y(a: Array) -> Array:
     """(3, 3) rotation about y by angle a [rad]."""
-    c, s = vecmath.cos(a), vecmath.sin(a)
+    c, s = jnp.cos(a), jnp.sin(a)
     o, z = jnp.ones_like(a), jnp.zeros_like(a)
     return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
 
@@ -57,7 +57,7 @@ def rot_axis(axis: Array, a: Array) -> Array:
         [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]],
         dtype=axis.dtype,
     )
-    return jnp.eye(3, dtype=axis.dtype) + vecmath.sin(a) * k + (1.0 - vecmath.cos(a)) * mm(k, k)
+    return jnp.eye(3, dtype=axis.dtype) + jnp.sin(a) * k + (1.0 - jnp.cos(a)) * mm(k, k)
 
 
 def _joint_rotation(axis: np.ndarray, a: Array) -> Array:
@@ -81,8 +81,8 @@ def dh_transform(theta: Array, d: Array, a: Array, alpha: Array) -> Array:
 
     theta, alpha [rad]; d, a [m]. This is the matrix the seed prints (standard D-H).
     """
-    ct, st = vecmath.cos(theta), vecmath.sin(theta)
-    ca, sa = vecmath.cos(alpha), vecmath.sin(alpha)
+    ct, st = jnp.cos(theta), jnp.sin(theta)
+    ca, sa = jnp.cos(alpha), jnp.sin(alpha)
     z, o = jnp.zeros_like(ct), jnp.ones_like(ct)
     return jnp.stack(
         [

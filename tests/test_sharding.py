@@ -203,8 +203,11 @@ def test_cli_distributed_two_processes(tmp_path) -> None:
         for i in range(2)
     ]
     results = [p.communicate(timeout=900) for p in procs]
+    # The first lines too: when one process fails early, the end of both logs is only the
+    # shutdown barrier's timeout.
+    clip = lambda e: e if len(e) <= 4000 else f"{e[:2000]}\n[...]\n{e[-2000:]}"
     errs = "\n".join(
-        f"process {i}: rc {p.returncode}\n{e[-2000:]}"
+        f"process {i}: rc {p.returncode}\n{clip(e)}"
         for i, (p, (_, e)) in enumerate(zip(procs, results, strict=True))
     )
     assert all(p.returncode == 0 for p in procs), errs

@@ -109,12 +109,9 @@ def test_atan2_inverts_sin_cos(a: float) -> None:
 @fast
 def test_numpy_constant_under_vmap_in_jit() -> None:
     # jax 0.10's custom_jvp batching rejected a closed-over NumPy array there.
-    from naogait_jax import kinematics
-
     x = np.linspace(-1.0, 1.0, 5, dtype=np.float32)
-    np.testing.assert_allclose(
-        jax.jit(lambda: jax.vmap(kinematics.rot_x)(x))()[:, 1, 1], np.cos(x), atol=1e-6
-    )
+    cos = jax.jit(lambda: jax.vmap(vecmath.cos)(x))()
+    np.testing.assert_allclose(cos, np.cos(x), atol=1e-6)
     acos = jax.jit(lambda: jax.vmap(vecmath.acos)(x))()
     np.testing.assert_allclose(acos, np.arccos(x), atol=1e-6)
 
