@@ -19,6 +19,7 @@ benchmarks/results/evaluate_<platform>.json (after every batch size).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -56,25 +57,36 @@ def _cost(stage) -> dict:
     }
 
 
+@contextlib.contextmanager
+def _traced_with(chain_unroll=None, vecmath_on=None):
+    """Set module switches that are read at trace time for a block (None: leave as is), with
+    JAX's caches cleared on entry and exit so that no trace of the other setting is reused."""
+    from naogait_jax import kinematics
+
+    saved = kinematics._CHAIN_UNROLL, vecmath._ENABLED
+    if chain_unroll is not None:
+        kinematics._CHAIN_UNROLL = chain_unroll
+    if vecmath_on is not None:
+        vecmath._ENABLED = vecmath_on
+    jax.clear_caches()
+    try:
+        yield
+    finally:
+        kinematics._CHAIN_UNROLL, vecmath._ENABLED = saved
+        jax.clear_caches()
+
+
 def _work_per_gait() -> dict:
     """The arithmetic one gait needs: XLA's count for the program before optimisation, with the
     joint loop unrolled. (The compiled program's own count is no measure of the work: it counts
     a loop body once, so the joint loop and the CPU's lax.map of chunks hide most of the work,
     and fusions that recompute their producers inflate it.)"""
-    from naogait_jax import kinematics
-
-    saved = kinematics._CHAIN_UNROLL, vecmath._ENABLED
     # jnp's sin, cos, atan2, acos: one transcendental each, as the algorithm needs (vecmath's
     # polynomials spend about 1.1 MFLOP a gait more on them; counting those would flatter it).
-    kinematics._CHAIN_UNROLL, vecmath._ENABLED = True, False
-    try:
-        jax.clear_caches()
+    with _traced_with(chain_unroll=True, vecmath_on=False):
         # Lowered for the CPU: some GPU backends count nothing before optimisation.
         x = jax.device_put(_population(1), jax.devices("cpu")[0])
         cost = _cost(jax.jit(_batch_fn).lower(x))
-    finally:
-        kinematics._CHAIN_UNROLL, vecmath._ENABLED = saved
-        jax.clear_caches()
     return {"flops": cost["flops"], "transcendentals": cost["transcendentals"]}
 
 
@@ -109,15 +121,9 @@ def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
         lib, extra, vec = item
         return aot_compile(_batch_fn, x, library_options=lib, compiler_options=extra)
 
-    def build_traced_apart(item):  # a module switch read at trace time: alone, caches cleared
-        saved = vecmath._ENABLED
-        vecmath._ENABLED = item[2]
-        jax.clear_caches()
-        try:
+    def build_traced_apart(item):  # a module switch is read at trace time: one at a time
+        with _traced_with(vecmath_on=item[2]):
             return build(item)
-        finally:
-            vecmath._ENABLED = saved
-            jax.clear_caches()
 
     built = {k: build_traced_apart(v) for k, v in variants.items() if not v[2]}
     same_trace = {k: v for k, v in variants.items() if v[2]}

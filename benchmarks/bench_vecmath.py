@@ -28,8 +28,8 @@ from naogait_jax import vecmath  # noqa: E402
 FUNCTIONS = {
     "multiply_add": (lambda x, y: x * y + x, None, lambda x, y: x * y + x),
     "exp": (lambda x, y: jnp.exp(x), None, lambda x, y: np.exp(x)),
-    "sin": (lambda x, y: jnp.sin(x), lambda x, y: vecmath._sin32(x), lambda x, y: np.sin(x)),
-    "cos": (lambda x, y: jnp.cos(x), lambda x, y: vecmath._cos32(x), lambda x, y: np.cos(x)),
+    "sin": (lambda x, y: jnp.sin(x), lambda x, y: vecmath._sincos32(x)[0], lambda x, y: np.sin(x)),
+    "cos": (lambda x, y: jnp.cos(x), lambda x, y: vecmath._sincos32(x)[1], lambda x, y: np.cos(x)),
     "atan2": (jnp.arctan2, vecmath._atan2_32, np.arctan2),
     # acos takes u = x / 3 rounded to float32 on the host (in [-1, 1]), so the error measured
     # is the function's, not that of rounding its argument near +-1

@@ -176,18 +176,19 @@ def _leg_ik_core(p_rel, R_rel, side: str, hip_yaw_pitch):
     hip_roll = vecmath.atan2(py_safe, -pz_safe)
     # In the leg plane, a rotation Ry(a) turns a vector's angle from straight down by -a.
     ang_target = vecmath.atan2(p[0], lateral)
-    ang_leg = vecmath.atan2(-ls * vecmath.sin(knee), lt + ls * vecmath.cos(knee))
+    sin_knee, cos_knee = vecmath.sincos(knee)
+    ang_leg = vecmath.atan2(-ls * sin_knee, lt + ls * cos_knee)
     hip_pitch = ang_leg - ang_target
 
     # Orientation: R = Rx(q1) Ry(q2 + q3 + q4) Rx(q5); M = Rx(-q1) R, rows 1 and 2 mix.
-    c1, s1 = vecmath.cos(hip_roll), vecmath.sin(hip_roll)
+    s1, c1 = vecmath.sincos(hip_roll)
     m00, m11, m12 = R[0][0], c1 * R[1][1] + s1 * R[2][1], c1 * R[1][2] + s1 * R[2][2]
     m20 = -s1 * R[1][0] + c1 * R[2][0]
     pitch_sum = vecmath.atan2(-m20, m00 + 0.0 * m20)
     ankle_roll = vecmath.atan2(-m12, m11)
     ankle_pitch = pitch_sum - hip_pitch - knee
     # Wrap the ankle pitch into (-pi, pi] so it is comparable with joint limits.
-    ankle_pitch = vecmath.atan2(vecmath.sin(ankle_pitch), vecmath.cos(ankle_pitch))
+    ankle_pitch = vecmath.atan2(*vecmath.sincos(ankle_pitch))
     hyp = jnp.zeros_like(knee) + hip_yaw_pitch
     return [hyp, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll], out_of_reach
 
@@ -287,7 +288,7 @@ def _rotation_tuple(axis: np.ndarray, a: Array):
     is_x, is_y = np.array_equal(axis, [1.0, 0.0, 0.0]), np.array_equal(axis, [0.0, 1.0, 0.0])
     if not (is_x or is_y):
         return _rotation_about(tuple(float(v) for v in axis), a)
-    c, s = vecmath.cos(a), vecmath.sin(a)
+    s, c = vecmath.sincos(a)
     if is_x:
         return ((1.0, 0.0, 0.0), (0.0, c, -s), (0.0, s, c))
     return ((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c))
@@ -315,7 +316,7 @@ class LinkMotion(NamedTuple):
 
 def _rotation_about(axis, a):
     """Rodrigues rotation (tuple rows) about a unit axis given as a 3-tuple of scalars."""
-    c, s = vecmath.cos(a), vecmath.sin(a)
+    s, c = vecmath.sincos(a)
     x, y, w = axis
     k = 1.0 - c
     return (

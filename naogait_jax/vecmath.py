@@ -71,7 +71,7 @@ def _use_fast(x: Array) -> bool:
 # forms, are cached per argument shape, so the pipeline's dozens of calls (under vmap and nested
 # jvp) trace them once instead of once a call (tracing had grown by 1.4 s a program).
 @jax.jit
-def _sincos32(x: Array) -> tuple[Array, Array]:
+def _sincos_poly(x: Array) -> tuple[Array, Array]:
     ax = jnp.minimum(jnp.abs(x), _REDUCE_MAX)
     # j: the octant rounded up to even (Cephes), so |r| <= pi/4; no remainder op (a scalar call).
     k = jnp.floor((jnp.floor(ax * _FOUR_OVER_PI) + 1.0) * 0.5)
@@ -92,27 +92,15 @@ def _sincos32(x: Array) -> tuple[Array, Array]:
 
 
 @jax.custom_jvp
-def _sin32(x: Array) -> Array:
-    return _sincos32(x)[0]
+def _sincos32(x: Array) -> tuple[Array, Array]:
+    return _sincos_poly(x)
 
 
-@jax.custom_jvp
-def _cos32(x: Array) -> Array:
-    return _sincos32(x)[1]
-
-
-@_sin32.defjvp
-def _sin32_jvp(primals, tangents):
+@_sincos32.defjvp
+def _sincos32_jvp(primals, tangents):
     (x,), (t,) = primals, tangents
-    s, c = _sin32(x), _cos32(x)
-    return s, c * t
-
-
-@_cos32.defjvp
-def _cos32_jvp(primals, tangents):
-    (x,), (t,) = primals, tangents
-    s, c = _sin32(x), _cos32(x)
-    return c, -s * t
+    s, c = _sincos32(x)
+    return (s, c), (c * t, -s * t)
 
 
 def _atan01(t: Array) -> Array:
@@ -180,16 +168,22 @@ def _as_jax(x) -> Array:
     return jnp.array(x)
 
 
+def sincos(x: Array) -> tuple[Array, Array]:
+    """(sin(x), cos(x)) [x in rad]; elementwise; one polynomial evaluation for both."""
+    x = _as_jax(x)
+    return _sincos32(x) if _use_fast(x) else (jnp.sin(x), jnp.cos(x))
+
+
 def sin(x: Array) -> Array:
     """sin(x) [x in rad]; elementwise."""
     x = _as_jax(x)
-    return _sin32(x) if _use_fast(x) else jnp.sin(x)
+    return _sincos32(x)[0] if _use_fast(x) else jnp.sin(x)
 
 
 def cos(x: Array) -> Array:
     """cos(x) [x in rad]; elementwise."""
     x = _as_jax(x)
-    return _cos32(x) if _use_fast(x) else jnp.cos(x)
+    return _sincos32(x)[1] if _use_fast(x) else jnp.cos(x)
 
 
 def atan2(y: Array, x: Array) -> Array:
