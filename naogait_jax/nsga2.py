@@ -445,12 +445,25 @@ _step_jit = xla_options.jit(_step_impl, static_argnames=("fn", "config", "shardi
 
 # fn as a program of its own (``separate_fn``): one compile of fn at (rows, d) serves the
 # initial population and every generation's children, both padded to rows = max(N, lam).
+# On the CPU, NSGA-II's own programs there compile with less of LLVM's optimisation: they work
+# on a few hundred numbers, so compiling is most of their cost. At population 100 on 2 cores
+# the two that run once compile in 0.15 and 0.5 s instead of 0.95 and 0.8 (without the
+# backend's optimisation) and the variation in 1.4 s instead of 3.0 (level 1; 0.7 instead of
+# 0.5 ms a call); the survival, whose sort runs 3x slower at level 0, keeps XLA's default.
+_CPU_RUN_ONCE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+_CPU_LIGHT = {"xla_backend_optimization_level": 1}
 _evaluate_jit = xla_options.jit(_evaluate, static_argnames=("fn", "sharding"))
-_init_population_jit = xla_options.jit(_init_population, static_argnames=("pop_size", "rows"))
-_init_sort_jit = xla_options.jit(
-    _init_sort, static_argnames=("pop_size", "sort_unroll", "sort_rows_per_pass", "sharding")
+_init_population_jit = xla_options.jit(
+    _init_population, static_argnames=("pop_size", "rows"), cpu_compiler_options=_CPU_RUN_ONCE
 )
-_variation_jit = xla_options.jit(_variation, static_argnames=("config", "rows"))
+_init_sort_jit = xla_options.jit(
+    _init_sort,
+    static_argnames=("pop_size", "sort_unroll", "sort_rows_per_pass", "sharding"),
+    cpu_compiler_options=_CPU_RUN_ONCE,
+)
+_variation_jit = xla_options.jit(
+    _variation, static_argnames=("config", "rows"), cpu_compiler_options=_CPU_LIGHT
+)
 _survival_jit = xla_options.jit(_survival, static_argnames=("config", "sharding"))
 
 

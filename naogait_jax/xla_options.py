@@ -54,13 +54,16 @@ class _Jit:
     first use because checking the options starts JAX's backend, which must not happen at
     import (``cli.split_host`` sets the number of host devices before it starts). Other
     attributes (``lower``, ``trace``, ``eval_shape``, ...) are the optioned jit's. A
-    ``compiler_options`` argument adds to (or overrides) the library's, top-level only.
+    ``compiler_options`` argument adds to (or overrides) the library's, top-level only;
+    ``cpu_compiler_options`` adds more where JAX's default backend is the CPU (read at the first
+    use, like the rest).
     """
 
     def __init__(self, fn, kwargs):
         functools.update_wrapper(self, fn, updated=())  # not fn's __dict__ (fn may be a _Jit)
         kwargs = dict(kwargs)  # a decorator's kwargs may serve several functions
         self._extra = kwargs.pop("compiler_options", None) or {}
+        self._cpu_extra = kwargs.pop("cpu_compiler_options", None) or {}
         self._fn, self._kwargs = fn, kwargs
         self._plain = jax.jit(fn, **kwargs)
         self._optioned_jit = None
@@ -68,6 +71,8 @@ class _Jit:
     def _optioned(self):
         if self._optioned_jit is None:  # two threads racing here make two jits of one trace
             options = {**compiler_options(), **self._extra}
+            if self._cpu_extra and jax.default_backend() == "cpu":
+                options.update(self._cpu_extra)
             self._optioned_jit = (
                 jax.jit(self._fn, compiler_options=options, **self._kwargs)
                 if options
@@ -90,14 +95,16 @@ class _Jit:
             self._optioned_jit.clear_cache()
 
     def __getattr__(self, name):  # only for names the wrapper itself lacks
-        if name.startswith("__") or name in ("_fn", "_kwargs", "_extra", "_plain", "_optioned_jit"):
+        own = ("_fn", "_kwargs", "_extra", "_cpu_extra", "_plain", "_optioned_jit")
+        if name.startswith("__") or name in own:
             raise AttributeError(name)
         return getattr(self._optioned(), name)
 
 
 def jit(fn=None, /, **kwargs):
     """``jax.jit`` with the library's compiler options (same arguments; usable as a decorator;
-    ``compiler_options`` given here are added to the library's).
+    ``compiler_options`` given here are added to the library's, ``cpu_compiler_options`` too
+    where the default backend is the CPU).
 
     The options apply where the call is the outermost jit of its program; inside another
     trace it is a plain ``jax.jit`` (see :class:`_Jit`).

@@ -36,6 +36,21 @@ def test_top_level_program_has_no_ynn_fusion() -> None:
     assert f._optioned()._cache_size() == 1 and f._plain._cache_size() == 0
 
 
+def test_cpu_compiler_options_reach_the_cpu_compiler_only() -> None:
+    """cpu_compiler_options go to XLA where the default backend is the CPU (an option XLA does
+    not know fails the compile there, so it was passed), and nowhere else."""
+    bogus = {"xla_no_such_option_for_this_test": True}
+    f = xla_options.jit(lambda x: x * 2.0, cpu_compiler_options=bogus)
+    if jax.default_backend() == "cpu":
+        with pytest.raises(Exception, match="xla_no_such_option_for_this_test"):
+            f(np.float32(1.0))
+    else:
+        assert float(f(np.float32(1.0))) == 2.0
+    # What NSGA-II's small programs get on the CPU: a lower optimisation level, same numbers.
+    light = xla_options.jit(_reduce, cpu_compiler_options={"xla_backend_optimization_level": 1})
+    np.testing.assert_allclose(light(X), jax.jit(_reduce)(X), rtol=1e-5)
+
+
 def test_nested_in_other_traces() -> None:
     """JAX refuses compiler options on a nested jit: inside a trace the plain jit is used."""
     f = xla_options.jit(_reduce)
