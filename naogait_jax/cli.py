@@ -960,6 +960,7 @@ def run_ga(
     precompile: bool = False,
     devices: list | None = None,
     preload: tuple[str, ...] = (),
+    plot_worker: bool = False,
 ) -> RunRecord:
     """NSGA-II (and its refinement variants) in checkpointed chunks; returns the record.
 
@@ -969,6 +970,8 @@ def run_ga(
     devices: spread the population over these devices (None or one: not sharded).
     preload: modules to import in a background thread while the generations run (the plots'
     matplotlib takes a second or two to import).
+    plot_worker: start the process that draws some of the figures (``naogait_jax.plot_worker``)
+    as the generations start, so that it is ready when they end.
     Raises KeyboardInterrupt with ``rec`` attached (``exc.record``) so the caller can write the
     last finished chunk's results.
     """
@@ -1019,6 +1022,10 @@ def run_ga(
             io.precompile_report(settings.gait)
         for name in preload:
             _import_in_background(name)
+        if plot_worker:
+            from naogait_jax import plot_worker as worker
+
+            worker.start()
         rec.n_devices = 1 if devices is None else len(devices)
         if settings.algo != "hybrid" and (G - rec.generation) % rec.chunk:
             rec.chunk = _choose_chunk(G - rec.generation, rec.chunk)  # --gens was extended
@@ -1243,41 +1250,41 @@ def write_results(
 
 
 def _write_plots(out: Path, settings, hist, sel, population, rep, seed) -> None:
-    from naogait_jax import io, plots
+    """The run's figures under out/plots; the representative's two (the slowest to draw) go to
+    the plot worker if ``run_ga`` started one (``plot_worker``), the others are drawn here."""
+    from naogait_jax import io, plot_worker
     from naogait_jax.robot import JOINT_LIMITS, JOINTS
 
     d = out / io.PLOTS_DIR
     d.mkdir(exist_ok=True)
     title = f"{settings.algo}, pop {settings.pop_size}, {settings.generations} generations"
-    plots.plot_pareto(
-        d / "pareto.png",
-        sel.F,
-        sel.rep,
+    pareto = dict(
         population_F=population[0],
         population_violation=population[1],
         seed_F=seed["objectives"],
         rep_F=sel.rep_F,
         title=title,
     )
-    plots.plot_history(d / "hypervolume.png", hist, title=title)
-    plots.plot_zmp(d / "zmp.png", rep["plan"], title="representative gait: ZMP")
     traj = rep["traj"]
-    plots.plot_joints(
-        d / "joints.png",
-        traj["t"],
-        traj["q"],
-        JOINT_LIMITS,
-        JOINTS,
-        title="representative gait: joint angles at 100 Hz",
-    )
-    plots.plot_paths(
-        d / "paths.png",
-        traj["t"],
-        traj["hip"],
-        traj["ankles"][:, 0],
-        traj["ankles"][:, 1],
-        title="representative gait: ankle and hip paths",
-    )
+    ankles = traj["ankles"]
+    here = [
+        ("plot_pareto", (d / "pareto.png", sel.F, sel.rep), pareto),
+        ("plot_history", (d / "hypervolume.png", hist), {"title": title}),
+        ("plot_zmp", (d / "zmp.png", rep["plan"]), {"title": "representative gait: ZMP"}),
+    ]
+    there = [
+        (
+            "plot_joints",
+            (d / "joints.png", traj["t"], traj["q"], JOINT_LIMITS, JOINTS),
+            {"title": "representative gait: joint angles at 100 Hz"},
+        ),
+        (
+            "plot_paths",
+            (d / "paths.png", traj["t"], traj["hip"], ankles[:, 0], ankles[:, 1]),
+            {"title": "representative gait: ankle and hip paths"},
+        ),
+    ]
+    plot_worker.draw(there, here)
 
 
 # ----------------------------------------------------------------------------- printing
@@ -1527,6 +1534,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 precompile=cache is not None,
                 devices=devices,
                 preload=() if args.no_plots else ("naogait_jax.plots",),
+                plot_worker=not args.no_plots,
             )
         else:
             rec = run_es_baseline(settings, args.quiet)

@@ -307,12 +307,15 @@ def _report_impl(x, times, config):
 
 # The report program runs twice a results folder, but compiles as long as the optimiser's whole
 # evaluation: compiled without XLA's backend optimisations it compiles in half the time (8.4 ->
-# 4.3 s on 2 cores) and still runs in ~10 ms. Its scores match the optimised program's to float
-# rounding (test_report_matches_evaluate).
+# 4.3 s on 2 cores) and still runs in ~10 ms. On the CPU, without XLA's MLIR fusion emitters
+# too (the older loop emitter): 3.2 s instead of 5.2 s (3.5 instead of 8.0 s of CPU time, which
+# the generations it compiles beside have to share), and it runs in 14 ms instead of 17. Its
+# scores match the optimised program's to float rounding (test_report_matches_evaluate).
 REPORT_COMPILER_OPTIONS = {
     "xla_backend_optimization_level": 0,
     "xla_llvm_disable_expensive_passes": True,
 }
+REPORT_CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
 @functools.lru_cache(maxsize=1)
@@ -320,7 +323,10 @@ def _report_jit():
     from naogait_jax import xla_options
 
     return xla_options.jit(
-        _report_impl, static_argnames=("config",), compiler_options=REPORT_COMPILER_OPTIONS
+        _report_impl,
+        static_argnames=("config",),
+        compiler_options=REPORT_COMPILER_OPTIONS,
+        cpu_compiler_options=REPORT_CPU_COMPILER_OPTIONS,
     )
 
 

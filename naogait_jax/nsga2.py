@@ -445,13 +445,19 @@ _step_jit = xla_options.jit(_step_impl, static_argnames=("fn", "config", "shardi
 
 # fn as a program of its own (``separate_fn``): one compile of fn at (rows, d) serves the
 # initial population and every generation's children, both padded to rows = max(N, lam).
-# On the CPU, NSGA-II's own programs there compile with less of LLVM's optimisation: they work
-# on a few hundred numbers, so compiling is most of their cost. At population 100 on 2 cores
-# the two that run once compile in 0.15 and 0.5 s instead of 0.95 and 0.8 (without the
-# backend's optimisation) and the variation in 1.4 s instead of 3.0 (level 1; 0.7 instead of
-# 0.5 ms a call); the survival, whose sort runs 3x slower at level 0, keeps XLA's default.
-_CPU_RUN_ONCE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
-_CPU_LIGHT = {"xla_backend_optimization_level": 1}
+# On the CPU, NSGA-II's own programs there compile lighter: they work on a few hundred numbers,
+# so compiling is most of their cost. XLA's MLIR fusion emitters and LLVM's optimisation are
+# what takes the time. At population 100 on 2 cores: the two that run once compile without
+# either in 0.06 and 0.23 s instead of 0.77 and 0.73 s; the variation, at LLVM's level 1 and
+# without the emitters, in 1.0 s instead of 3.0, and runs as fast (0.31 against 0.34 ms a
+# call). The survival keeps XLA's defaults: its sort, quadratic in the population, is the one
+# hot part here (3x slower at level 0, 13% at level 1).
+_CPU_RUN_ONCE = {
+    "xla_backend_optimization_level": 0,
+    "xla_llvm_disable_expensive_passes": True,
+    "xla_cpu_use_fusion_emitters": False,
+}
+_CPU_LIGHT = {"xla_backend_optimization_level": 1, "xla_cpu_use_fusion_emitters": False}
 _evaluate_jit = xla_options.jit(_evaluate, static_argnames=("fn", "sharding"))
 _init_population_jit = xla_options.jit(
     _init_population, static_argnames=("pop_size", "rows"), cpu_compiler_options=_CPU_RUN_ONCE
