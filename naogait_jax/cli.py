@@ -884,10 +884,11 @@ def _record_refinement(rec: RunRecord, before, metrics) -> None:
 def _precompile_run(settings: RunSettings, lower, upper, k_init, key, devices=None):
     """Start compiling NSGA-II's small programs (the initial population's sampling and sort,
     each generation's variation and survival; the gait evaluation they call between them
-    compiles in the main thread meanwhile) in a thread, off the main thread's path. The
-    programs land in the persistent cache, where their first call finds them; so this is only
-    worth it with the cache on. Uses nsga2's private jitted parts: skipped if they are not
-    there. Returns the thread (join it before the first chunk) or None."""
+    compiles in the main thread meanwhile), then the results' report program, in a thread,
+    off the main thread's path. The programs land in the persistent cache, where their first
+    call finds them; so this is only worth it with the cache on. Uses nsga2's private jitted
+    parts: skipped if they are not there. Returns the thread (join it before the first chunk)
+    or None."""
     import threading
 
     import jax
@@ -931,6 +932,13 @@ def _precompile_run(settings: RunSettings, lower, upper, k_init, key, devices=No
             survival.lower(state, children, *scores, cfg, ref, sharding).compile()
         except Exception:  # an optimisation only: the first generation compiles them otherwise
             pass
+        # Then the results' report (in a thread of its own: joining this one does not wait for
+        # it). Its trace and compile, 1.4 + 3.2 s on 2 cores, fill the core that the
+        # evaluation's single-threaded compiler passes leave idle; beside the generations they
+        # took a core from them (cold, 100 generations 10-11 s instead of 7).
+        from naogait_jax import io
+
+        io.precompile_report(settings.gait)
 
     th = threading.Thread(target=work, name="precompile-nsga2", daemon=True)
     th.start()
@@ -1015,8 +1023,8 @@ def run_ga(
         else:
             rec.state = place_state(rec.state, devices)
         if precompile:
-            # Now, not earlier: beside the evaluation's compile it delayed the first generation;
-            # beside the generations it shares the cores with them, and is done before they are.
+            # Started by _precompile_run's thread already (a no-op then); a resumed run starts it
+            # here, beside the generations.
             from naogait_jax import io
 
             io.precompile_report(settings.gait)
