@@ -448,16 +448,18 @@ _step_jit = xla_options.jit(_step_impl, static_argnames=("fn", "config", "shardi
 # On the CPU, NSGA-II's own programs there compile lighter: they work on a few hundred numbers,
 # so compiling is most of their cost. XLA's MLIR fusion emitters and LLVM's optimisation are
 # what takes the time. At population 100 on 2 cores: the two that run once compile without
-# either in 0.06 and 0.23 s instead of 0.77 and 0.73 s; the variation, at LLVM's level 1 and
-# without the emitters, in 1.0 s instead of 3.0, and runs as fast (0.31 against 0.34 ms a
-# call). The survival keeps XLA's defaults: its sort, quadratic in the population, is the one
-# hot part here (3x slower at level 0, 13% at level 1).
+# either in 0.06 and 0.23 s instead of 0.77 and 0.73 s; the variation at LLVM's level 1 in 1.3 s
+# instead of 3.0 (0.63 against 0.34 ms a call). It keeps the emitters: without them its powers
+# and logarithms would round otherwise than in nsga2_run's fused program, which must give the
+# same run bit for bit (test_separate_fn_equals_scan_bitwise). The survival keeps XLA's
+# defaults: its sort, quadratic in the population, is the one hot part here (3x slower at
+# level 0, 13% at level 1).
 _CPU_RUN_ONCE = {
     "xla_backend_optimization_level": 0,
     "xla_llvm_disable_expensive_passes": True,
     "xla_cpu_use_fusion_emitters": False,
 }
-_CPU_LIGHT = {"xla_backend_optimization_level": 1, "xla_cpu_use_fusion_emitters": False}
+_CPU_LIGHT = {"xla_backend_optimization_level": 1}
 _evaluate_jit = xla_options.jit(_evaluate, static_argnames=("fn", "sharding"))
 _init_population_jit = xla_options.jit(
     _init_population, static_argnames=("pop_size", "rows"), cpu_compiler_options=_CPU_RUN_ONCE
@@ -494,7 +496,10 @@ def _run_separate(state, key, fn, lower, upper, config, generations, ref_point, 
         survive = lambda *a: _survival(*a, config, ref_point, sharding)
         shapes = jax.eval_shape(survive, state, *scored)[1]
         return state, jax.tree.map(lambda a: jnp.zeros((0, *a.shape), a.dtype), shapes)
-    return state, jax.tree.map(lambda *xs: jnp.stack(xs), *history)
+    # Stacked on the host: eager jnp.stack compiles a program for each kind of metric (0.4 s of
+    # a cold main job, after the evaluation's compile); the metrics are a few numbers each.
+    host = jax.device_get(history)
+    return state, jax.tree.map(lambda *xs: jax.device_put(np.stack(xs)), *host)
 
 
 @xla_options.jit(static_argnames=("fn", "config", "generations", "sharding"))

@@ -63,8 +63,8 @@ SEED_TABLE5_OBJECTIVES = {"S_mm": 211.54, "E_Nmm": 5801.3, "F_v": 0.007}
 
 def bounds_arrays(dtype=jnp.float32) -> tuple[jnp.ndarray, jnp.ndarray]:
     """PARAM_BOUNDS as two (6,) arrays."""
-    lo, hi = PARAM_BOUNDS
-    return jnp.asarray(lo.to_array(), dtype), jnp.asarray(hi.to_array(), dtype)
+    # From NumPy: eager jnp.stack would compile two small programs at every start of the CLI.
+    return tuple(jnp.asarray(np.asarray(b, np.dtype(dtype))) for b in PARAM_BOUNDS)
 
 
 def check_params(params: GaitParams) -> None:
