@@ -7,9 +7,10 @@ time. Here they are written in jnp arithmetic, with the single-precision algorit
 Cephes library (S. L. Moshier): a range reduction, then a fixed minimax polynomial, no tables
 and no loops, so XLA vectorises them like any other arithmetic.
 
-* float32 arguments on the CPU get these; float64 arguments (x64 runs, the references) and
-  other backends get jnp's own functions (a GPU computes those per element in parallel
-  anyway).
+* float32 arguments on the CPU and the GPU get these; float64 arguments (x64 runs, the
+  references) and other backends get jnp's own functions. A GPU computes jnp's per element in
+  parallel anyway, but the gait evaluation ran 4.5-5.5% faster with these on an H100
+  (BENCHMARKS.md), and both backends then compute the same polynomials.
 * Accuracy, float32 against float64 NumPy (tests/test_vecmath.py): a few float32 ulps, at most
   4e-7 absolute for |x| <= 8192 (sin, cos), 5e-7 for atan2 and acos.
 * sin and cos serve |x| <= 8192 (the reduction's limit; joint angles are a few rad) and return
@@ -54,7 +55,7 @@ def _poly(z: Array, coeffs: tuple[float, ...]) -> Array:
 # Read at trace time. _ENABLED False: jnp's functions everywhere; _PLATFORMS: the backends whose
 # float32 gets the polynomials (benchmarks switch both to compare).
 _ENABLED = True
-_PLATFORMS = ("cpu",)
+_PLATFORMS = ("cpu", "gpu")
 
 
 def _fast_dtype(dtype) -> bool:

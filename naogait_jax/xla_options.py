@@ -5,9 +5,15 @@ the gait pipeline's arrays, reductions over a few hundred samples or a handful o
 sole corners a gait, YNNPACK's kernels run slower than XLA's own loops: with them off the gait
 evaluation runs 1.2-1.45x as fast from 64 to 4,096 gaits on the 2-core machines measured, and
 the main job's generations 1.2x (BENCHMARKS.md). Scores agree to float32 rounding (the sums'
-order changes); NSGA-II's own operators run alike either way. The option is experimental, so
-it is checked once, at the first compile, and dropped (with a warning) by an XLA that no
-longer has it. It is an option of XLA's CPU compiler; other backends do not read it.
+order changes); NSGA-II's own operators run alike either way.
+
+XLA's GPU backend copies a while loop's carry at every iteration; with double buffering
+(``xla_gpu_enable_while_loop_double_buffering``, which unrolls the loop by two so the carry's
+buffers alternate) the gait evaluation ran 6% faster at 65,536 gaits on an H100 (789,000
+against 744,000 gaits/s), with the same scores to the bit (BENCHMARKS.md).
+
+Each backend reads its own options and ignores the other's. They are checked once, at the
+first compile, and dropped (with a warning) by an XLA that no longer has them.
 """
 
 from __future__ import annotations
@@ -20,11 +26,14 @@ import numpy as np
 from jax._src import core as _core  # trace_state_clean: no public API says it; in jax since 0.4
 
 # "" enables no YNN fusion type (a comma-separated list of types; see XLA's DebugOptions).
-COMPILER_OPTIONS: dict[str, str] = {"xla_cpu_experimental_ynn_fusion_type": ""}
+COMPILER_OPTIONS: dict[str, str | bool] = {
+    "xla_cpu_experimental_ynn_fusion_type": "",
+    "xla_gpu_enable_while_loop_double_buffering": True,
+}
 
 
 @functools.lru_cache(maxsize=1)
-def compiler_options() -> dict[str, str]:
+def compiler_options() -> dict[str, str | bool]:
     """COMPILER_OPTIONS if this jax's XLA accepts them, else {} (one tiny compile, cached)."""
     try:
         jax.jit(lambda x: x + 1, compiler_options=COMPILER_OPTIONS).lower(np.float32(0)).compile()
