@@ -20,7 +20,8 @@ ANGLES = np.concatenate(
 ).astype(np.float32)
 PI32 = float(np.float32(np.pi))  # just above pi
 fast = pytest.mark.skipif(
-    jax.default_backend() != "cpu", reason="the polynomial versions serve float32 on the CPU"
+    jax.default_backend() not in vecmath._PLATFORMS,
+    reason="the polynomial versions serve float32 on the CPU and the GPU",
 )
 
 
