@@ -4,7 +4,7 @@ matplotlib draws on one core, and a run's five figures take about 5 s on the 2-c
 measured, at the end of the run, when nothing else is left to do. ``start`` launches the worker
 early (it imports matplotlib while the generations run); ``draw`` then hands it a list of
 figures, draws the rest here, and waits. The worker imports ``naogait_jax.plots`` without the
-package's ``__init__`` (which loads JAX: 2 s and hundreds of MB it does not need).
+package's ``__init__`` (which loads JAX: a second and hundreds of MB it does not need).
 
 Nothing depends on the worker: a figure it could not draw (it failed to start, died, timed out
 or raised) is drawn again here, so errors reach the caller as they would without it.
@@ -44,8 +44,6 @@ def start() -> None:
         )
     except OSError:  # no second process: everything is drawn here
         _worker = None
-        return
-    atexit.register(_stop)
 
 
 def _stop() -> None:
@@ -54,6 +52,9 @@ def _stop() -> None:
     if w is not None and w.poll() is None:
         w.kill()
         w.wait()
+
+
+atexit.register(_stop)  # a worker left waiting (a run that ended before its figures)
 
 
 def draw(remote: list[Job], local: list[Job]) -> None:
