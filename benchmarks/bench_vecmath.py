@@ -24,7 +24,7 @@ from naogait_jax import vecmath  # noqa: E402
 
 # name -> (jnp's, vecmath's or None, float64 NumPy); each takes x and y in [-3, 3].
 # vecmath's polynomials are called directly, so any backend times them (the library itself uses
-# them for float32 on the CPU only).
+# them for float32 on the CPU and the GPU).
 FUNCTIONS = {
     "multiply_add": (lambda x, y: x * y + x, None, lambda x, y: x * y + x),
     "exp": (lambda x, y: jnp.exp(x), None, lambda x, y: np.exp(x)),

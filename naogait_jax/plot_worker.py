@@ -13,7 +13,6 @@ or raised) is drawn again here, so errors reach the caller as they would without
 from __future__ import annotations
 
 import atexit
-import os
 import pickle
 import subprocess
 import sys
@@ -40,7 +39,6 @@ def start() -> None:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,  # a figure that fails there is drawn (and fails) here
-            env={**os.environ, "MPLBACKEND": "Agg"},
         )
     except OSError:  # no second process: everything is drawn here
         _worker = None
