@@ -146,11 +146,15 @@ def _safe_norm(v: Array) -> Array:
 def _leg_ik_core(p_rel, R_rel, side: str, hip_yaw_pitch):
     """IK on tuple vectors: ankle position p_rel (3-tuple) and rotation R_rel (tuple rows) in
     the torso frame -> (six angles, out-of-reach distance). hip_yaw_pitch may be the Python
-    float 0.0, which skips its rotation (the gait planner's case)."""
+    float 0.0, which skips its rotation, and R_rel None, a foot parallel to the torso (the gait
+    planner's case: then the ankle's pitch undoes the leg's and its roll the hip's)."""
     sign = _check_side(side)
     lt, ls = robot.THIGH_LENGTH, robot.TIBIA_LENGTH
     p = (p_rel[0], p_rel[1] - sign * robot.HIP_OFFSET_Y, p_rel[2] + robot.HIP_OFFSET_Z)
     R = R_rel
+    if R is None and not (isinstance(hip_yaw_pitch, float) and hip_yaw_pitch == 0.0):
+        one, zero = 1.0, 0.0
+        R = ((one, zero, zero), (zero, one, zero), (zero, zero, one))
     if not (isinstance(hip_yaw_pitch, float) and hip_yaw_pitch == 0.0):
         # Ankle position and orientation in the hip frame after the HipYawPitch rotation.
         R_hyp = _rotation_tuple(robot.joint_axes(side)[0], hip_yaw_pitch)
@@ -181,11 +185,14 @@ def _leg_ik_core(p_rel, R_rel, side: str, hip_yaw_pitch):
     hip_pitch = ang_leg - ang_target
 
     # Orientation: R = Rx(q1) Ry(q2 + q3 + q4) Rx(q5); M = Rx(-q1) R, rows 1 and 2 mix.
-    s1, c1 = vecmath.sincos(hip_roll)
-    m00, m11, m12 = R[0][0], c1 * R[1][1] + s1 * R[2][1], c1 * R[1][2] + s1 * R[2][2]
-    m20 = -s1 * R[1][0] + c1 * R[2][0]
-    pitch_sum = vecmath.atan2(-m20, m00 + 0.0 * m20)
-    ankle_roll = vecmath.atan2(-m12, m11)
+    if R is None:  # R = I: q2 + q3 + q4 = 0 and q5 = -q1, without the atan2s' work
+        pitch_sum, ankle_roll = 0.0, -hip_roll
+    else:
+        s1, c1 = vecmath.sincos(hip_roll)
+        m00, m11, m12 = R[0][0], c1 * R[1][1] + s1 * R[2][1], c1 * R[1][2] + s1 * R[2][2]
+        m20 = -s1 * R[1][0] + c1 * R[2][0]
+        pitch_sum = vecmath.atan2(-m20, m00 + 0.0 * m20)
+        ankle_roll = vecmath.atan2(-m12, m11)
     ankle_pitch = pitch_sum - hip_pitch - knee
     # Wrap the ankle pitch into (-pi, pi] so it is comparable with joint limits.
     ankle_pitch = vecmath.atan2(*vecmath.sincos(ankle_pitch))

@@ -61,12 +61,10 @@ def _joint_path(tl: Timeline, t: Array, config: GaitConfig):
     ankles = ankle_positions(tl, t, config)
     torso = hip + jnp.asarray([0.0, 0.0, robot.HIP_OFFSET_Z], hip.dtype)
     qs, miss = [], []
-    one, zero = 1.0, 0.0
-    upright = ((one, zero, zero), (zero, one, zero), (zero, zero, one))
     for i, side in enumerate(robot.SIDES):
         # Parallel gait: torso and feet upright, so the target is a pure translation.
         rel = tuple(ankles[i, k] - torso[k] for k in range(3))
-        q_leg, m = _leg_ik_core(rel, upright, side, 0.0)
+        q_leg, m = _leg_ik_core(rel, None, side, 0.0)
         qs += q_leg
         miss.append(m)
     return (jnp.stack(qs), torso), (jnp.stack(miss), hip, ankles)

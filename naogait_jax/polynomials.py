@@ -67,9 +67,9 @@ def swing_progress(s: Array, profile: str = "seed") -> Array:
     """
     s = jnp.clip(s, 0.0, 1.0)
     if profile == "seed":
-        return jnp.where(
-            s < 0.5, 0.5 * smoothstep5(2.0 * s), 0.5 + 0.5 * smoothstep5(2.0 * s - 1.0)
-        )
+        # 0.5 h(2s) on the first half, 0.5 + 0.5 h(2s - 1) on the second: one h evaluated.
+        second = jnp.where(s < 0.5, 0.0, 1.0)
+        return 0.5 * (smoothstep5(2.0 * s - second) + second)
     if profile == "smooth":
         return smoothstep5(s)
     raise ValueError(f"swing profile must be 'seed' or 'smooth', got {profile!r}")
@@ -90,6 +90,16 @@ def quintic_hermite(t: Array, t0: Array, t1: Array, p0, v0, a0, p1, v1, a1) -> A
     return h00 * p0 + h10 * D * v0 + h20 * D * D * a0 + h01 * p1 + h11 * D * v1 + h21 * D * D * a1
 
 
+def quintic_hermite_coefficients(D: Array, p0, v0, a0, p1, v1, a1) -> tuple[Array, ...]:
+    """Coefficients (c0 .. c5) of `quintic_hermite` in the local time s = (t - t0) / D:
+    p = sum_k c_k s^k. Written with p1 - p0 so that the cubic to quintic terms do not cancel."""
+    dp, V0, V1, A0, A1 = p1 - p0, D * v0, D * v1, D * D * a0, D * D * a1
+    c3 = 10.0 * dp - 6.0 * V0 - 4.0 * V1 - 1.5 * A0 + 0.5 * A1
+    c4 = -15.0 * dp + 8.0 * V0 + 7.0 * V1 + 1.5 * A0 - A1
+    c5 = 6.0 * dp - 3.0 * V0 - 3.0 * V1 - 0.5 * A0 + 0.5 * A1
+    return p0, V0, 0.5 * A0, c3, c4, c5
+
+
 def piecewise_quintic(
     t: Array, knot_t: Array, knot_p: Array, knot_v: Array, knot_a: Array | None = None
 ) -> Array:
@@ -98,23 +108,25 @@ def piecewise_quintic(
     knot_t: (n,) increasing [s]; knot_p, knot_v, knot_a: (n,) (knot_a None: zero accelerations).
     Held constant outside [t_0, t_{n-1}].
     """
-    n = knot_t.shape[0]
     if knot_a is None:
         knot_a = jnp.zeros_like(knot_p)
-    # int32 indices whatever the x64 setting (mixed index widths break the gradient's scatter).
-    i = jnp.clip(jnp.searchsorted(knot_t, t, side="right") - 1, 0, n - 2).astype(jnp.int32)
-    tc = jnp.clip(t, knot_t[0], knot_t[-1])
-    return quintic_hermite(
-        tc,
-        knot_t[i],
-        knot_t[i + 1],
-        knot_p[i],
-        knot_v[i],
-        knot_a[i],
-        knot_p[i + 1],
-        knot_v[i + 1],
-        knot_a[i + 1],
+    # Each piece's polynomial in its local time, and 1 / its length, depend on the knots alone:
+    # under a vmap over t they are computed once, and a sample costs a lookup and a Horner sum
+    # (no division; the pieces a sample never selects, of zero length, are kept finite).
+    t0, D = knot_t[:-1], knot_t[1:] - knot_t[:-1]
+    inv_D = 1.0 / jnp.where(D > 0.0, D, 1.0)
+    cs = quintic_hermite_coefficients(
+        D, knot_p[:-1], knot_v[:-1], knot_a[:-1], knot_p[1:], knot_v[1:], knot_a[1:]
     )
+    # The piece: how many inner knots t has passed (a compare and a sum; faster here than
+    # searchsorted's loop). int32 whatever the x64 setting (mixed index widths break the
+    # gradient's scatter).
+    i = jnp.sum(knot_t[1:-1] <= t, dtype=jnp.int32)
+    s = (jnp.clip(t, knot_t[0], knot_t[-1]) - t0[i]) * inv_D[i]
+    p = cs[5][i]
+    for c in cs[4::-1]:
+        p = p * s + c[i]
+    return p
 
 
 def catmull_rom_velocities(knot_t: Array, knot_p: Array) -> Array:
@@ -143,6 +155,7 @@ __all__ = [
     "swing_height",
     "swing_progress",
     "quintic_hermite",
+    "quintic_hermite_coefficients",
     "piecewise_quintic",
     "catmull_rom_velocities",
 ]

@@ -154,23 +154,33 @@ def hip_position(tl: Timeline, t: Array) -> Array:
 
 
 def ankle_positions(tl: Timeline, t: Array, config: GaitConfig) -> Array:
-    """(2, 3) world positions of the left and right ankle centres at time t [m]."""
-    s = (t - tl.step_start) / tl.T1  # (n+1,) swing phase of every step
-    progress = (tl.swing_x1 - tl.swing_x0) * swing_progress(s, config.swing_profile)
-    lift = swing_height(s, tl.Z1)
-    right = jnp.asarray(swing_is_right(config), progress.dtype)
-    x_right = jnp.sum(right * progress)
-    x_left = jnp.sum((1.0 - right) * progress)
-    z_right = jnp.sum(right * lift)
-    z_left = jnp.sum((1.0 - right) * lift)
+    """(2, 3) world positions of the left and right ankle centres at time t [m].
+
+    A foot is at the sum of its finished steps' lengths plus the share its latest started
+    step has covered (its height comes from that step alone), so one swing is evaluated per
+    foot, not one per step of the walk.
+    """
+    dx = tl.swing_x1 - tl.swing_x0  # (n+1,)
+    inv_T1 = 1.0 / tl.T1
+    right = swing_is_right(config)
     w = 0.5 * config.foot_separation
     fh = robot.FOOT_HEIGHT
-    return jnp.stack(
-        [
-            jnp.stack([x_left, w + 0 * x_left, fh + z_left]),
-            jnp.stack([x_right, -w + 0 * x_right, fh + z_right]),
-        ]
-    )
+    rows = []
+    for steps, y in ((np.flatnonzero(~right), w), (np.flatnonzero(right), -w)):
+        # The foot's latest started step (its first before it starts) and the length of its
+        # steps before that one; both are constant between step starts, so the time
+        # derivatives pass through the swing alone.
+        before = [sum((dx[j] for j in steps[:i]), 0.0 * dx[0]) for i in range(len(steps))]
+        t_k, x_k, dx_k = tl.step_start[steps[0]], before[0], dx[steps[0]]
+        for i in range(1, len(steps)):
+            on = t >= tl.step_start[steps[i]]
+            t_k = jnp.where(on, tl.step_start[steps[i]], t_k)
+            x_k = jnp.where(on, before[i], x_k)
+            dx_k = jnp.where(on, dx[steps[i]], dx_k)
+        s = (t - t_k) * inv_T1
+        x = x_k + dx_k * swing_progress(s, config.swing_profile)
+        rows.append(jnp.stack([x, y + 0.0 * x, fh + swing_height(s, tl.Z1)]))
+    return jnp.stack(rows)
 
 
 def contacts(tl: Timeline, t: Array, config: GaitConfig) -> Array:
@@ -183,8 +193,8 @@ def contacts(tl: Timeline, t: Array, config: GaitConfig) -> Array:
 def load_share(tl: Timeline, t: Array, config: GaitConfig) -> Array:
     """() share of the ground wrench carried by the left foot, in [0, 1]."""
     deltas = jnp.asarray(_share_deltas(config), tl.T.dtype)
-    s = (t - tl.share_t0) / (tl.share_t1 - tl.share_t0)
-    return 0.5 + jnp.sum(deltas * smoothstep5(s))
+    inv_len = 1.0 / (tl.share_t1 - tl.share_t0)  # per gait, not per sample under a vmap over t
+    return 0.5 + jnp.sum(deltas * smoothstep5((t - tl.share_t0) * inv_len))
 
 
 def sample_times(tl: Timeline, config: GaitConfig) -> Array:

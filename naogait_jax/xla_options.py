@@ -12,6 +12,13 @@ XLA's GPU backend copies a while loop's carry at every iteration; with double bu
 buffers alternate) the gait evaluation ran 6% faster at 65,536 gaits on an H100 (789,000
 against 744,000 gaits/s), with the same scores to the bit (BENCHMARKS.md).
 
+XLA's CPU copy insertion copies a while loop's carried values where it cannot show that their
+buffers may be updated in place; with its region analysis
+(``xla_cpu_copy_insertion_use_region_analysis``) it shows more of them safe. The gait
+evaluation's joint loop updates each rotation entry from entries that other fusions still read,
+and it ran 5-6% faster with the analysis at 100 and 1,024 gaits on a 2-core AMD EPYC, with the
+same scores to the bit (BENCHMARKS.md).
+
 Each backend reads its own options and ignores the other's. They are checked once, at the
 first compile, and dropped (with a warning) by an XLA that no longer has them.
 """
@@ -28,6 +35,7 @@ from jax._src import core as _core  # trace_state_clean: no public API says it; 
 # "" enables no YNN fusion type (a comma-separated list of types; see XLA's DebugOptions).
 COMPILER_OPTIONS: dict[str, str | bool] = {
     "xla_cpu_experimental_ynn_fusion_type": "",
+    "xla_cpu_copy_insertion_use_region_analysis": True,
     "xla_gpu_enable_while_loop_double_buffering": True,
 }
 

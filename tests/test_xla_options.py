@@ -36,6 +36,30 @@ def test_top_level_program_has_no_ynn_fusion() -> None:
     assert f._optioned()._cache_size() == 1 and f._plain._cache_size() == 0
 
 
+def _rotating_loop(x):
+    """Six steps of a loop whose carried values are each updated from the others (as the joint
+    loop's rotation entries are)."""
+
+    def body(c, _):
+        a, b, d = c
+        return (a * b + d, b * d - a, d * a + b), None
+
+    return jax.lax.scan(body, (x, x + 1.0, x + 2.0), None, length=6)[0]
+
+
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU compiler option")
+def test_loop_carry_needs_fewer_copies() -> None:
+    """With copy insertion's region analysis XLA updates more of such a carry in place."""
+    x = X[..., 0]
+    plain = jax.jit(_rotating_loop).lower(x).compile().as_text().count(" copy(")
+    f = xla_options.jit(lambda v: _rotating_loop(v))
+    if plain == 0:
+        pytest.skip("this XLA copies none of the carry anyway")
+    assert f.lower(x).compile().as_text().count(" copy(") < plain
+    for a, b in zip(f(x), jax.jit(_rotating_loop)(x), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_cpu_compiler_options_reach_the_cpu_compiler_only() -> None:
     """cpu_compiler_options go to XLA where the default backend is the CPU (an option XLA does
     not know fails the compile there, so it was passed), and nowhere else."""
