@@ -160,25 +160,21 @@ def ankle_positions(tl: Timeline, t: Array, config: GaitConfig) -> Array:
     step has covered (its height comes from that step alone), so one swing is evaluated per
     foot, not one per step of the walk.
     """
-    dx = tl.swing_x1 - tl.swing_x0  # (n+1,)
+    dx = tl.swing_x1 - tl.swing_x0  # (n+1,) each step's length
     inv_T1 = 1.0 / tl.T1
     right = swing_is_right(config)
     w = 0.5 * config.foot_separation
     fh = robot.FOOT_HEIGHT
     rows = []
-    for steps, y in ((np.flatnonzero(~right), w), (np.flatnonzero(right), -w)):
-        # The foot's latest started step (its first before it starts) and the length of its
-        # steps before that one; both are constant between step starts, so the time
+    for steps, y in ((np.flatnonzero(~right), w), (np.flatnonzero(right), -w)):  # left, right
+        # The foot's latest started step j (its first, before the foot starts) and the length
+        # of its steps before j: both are constant between step starts, so the time
         # derivatives pass through the swing alone.
-        before = [sum((dx[j] for j in steps[:i]), 0.0 * dx[0]) for i in range(len(steps))]
-        t_k, x_k, dx_k = tl.step_start[steps[0]], before[0], dx[steps[0]]
-        for i in range(1, len(steps)):
-            on = t >= tl.step_start[steps[i]]
-            t_k = jnp.where(on, tl.step_start[steps[i]], t_k)
-            x_k = jnp.where(on, before[i], x_k)
-            dx_k = jnp.where(on, dx[steps[i]], dx_k)
-        s = (t - t_k) * inv_T1
-        x = x_k + dx_k * swing_progress(s, config.swing_profile)
+        t_steps, dx_steps = tl.step_start[steps], dx[steps]
+        before = jnp.concatenate([jnp.zeros_like(dx_steps[:1]), jnp.cumsum(dx_steps)[:-1]])
+        j = jnp.sum(t >= t_steps[1:], dtype=jnp.int32)
+        s = (t - t_steps[j]) * inv_T1
+        x = before[j] + dx_steps[j] * swing_progress(s, config.swing_profile)
         rows.append(jnp.stack([x, y + 0.0 * x, fh + swing_height(s, tl.Z1)]))
     return jnp.stack(rows)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -135,3 +137,40 @@ def test_walk_geometry():
         assert not c[0] and c[1]
         times = np.asarray(TR.sample_times(tl, cfg))
         assert times.shape == (cfg.n_samples,) and np.all(np.diff(times) > 0)
+
+
+unit = st.floats(0.0, 1.0)
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _path_jets(x, t, smooth):
+    """Hip and ankle positions (9,) and their first two time derivatives at times t (K,)."""
+    cfg = SMALL.replace(swing_profile="smooth") if smooth else SMALL
+    _, f = _walk_signals(GaitParams(*x), cfg)
+    one = jnp.ones(())
+    first = lambda s: jax.jvp(f, (s,), (one,))
+    jet = lambda ti: (lambda r: (r[0][0], r[0][1], r[1][1]))(jax.jvp(first, (ti,), (one,)))
+    return jax.vmap(jet)(t)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.tuples(*[unit] * 6), st.lists(unit, min_size=8, max_size=8), st.booleans())
+def test_paths_match_the_numpy_reference_at_any_time(u, fracs, smooth):
+    """Hip and ankle positions with their first two time derivatives equal the independent NumPy
+    paths (analytic derivatives there) for any gait within bounds, at any time of the walk."""
+    from naogait_jax import reference_paths as RP
+    from naogait_jax.params import PARAM_BOUNDS
+
+    lo, hi = (np.asarray(b.to_array()) for b in PARAM_BOUNDS)
+    x = lo + np.asarray(u) * (hi - lo)
+    cfg = SMALL.replace(swing_profile="smooth" if smooth else "seed")
+    rtl = RP.make_timeline(float(x[0]), cfg)
+    t = np.asarray(fracs) * rtl.t_end
+    want = [RP.hip_path(t, x, rtl, cfg)]
+    want += [RP.foot_path(t, side, x, rtl, cfg) for side in ("left", "right")]
+    with jax.enable_x64(True):
+        got = _path_jets(tuple(jnp.asarray(v) for v in x), jnp.asarray(t), smooth)
+    for order, tol in enumerate((1e-12, 1e-10, 1e-8)):
+        g = np.asarray(got[order]).reshape(len(t), 3, 3)  # (K, hip / left / right, xyz)
+        for i in range(3):
+            np.testing.assert_allclose(g[:, i], want[i][order], atol=tol, err_msg=f"{i} {order}")
