@@ -6,13 +6,16 @@ NumPy reference, side by side in one run, for batch sizes from 1 up to --max-bat
                                                              # all sizes at once)
     [--batches 1024 65536] [--chain-unroll full|N]  [--name NAME --out-dir DIR]
     [--xla-defaults] [--versus-xla-math] [--try-option xla_OPTION=VALUE ...]
-    [--try-options-together]
+    [--try-options-together] [--host-devices 2]
 
 Also counts the work of one gait evaluation (XLA's FLOP count of the program before
 optimisation, the joint loop unrolled) and reports the achieved FLOP rate. --xla-defaults and
 --versus-xla-math and --try-option time other compilations of each batch (XLA's defaults; jnp's
 sin, cos, atan2 and acos instead of vecmath's; the library's options plus one more) against the
-library's program, calls interleaved, and compare their scores. Writes
+library's program, calls interleaved, and compare their scores. --host-devices N makes the
+CPU N XLA devices and also times each batch sharded over them (`ng.evaluate` of a population
+from `naogait_jax.sharding.shard_population`), calls interleaved with the one-device program.
+Writes
 benchmarks/results/evaluate_<platform>.json (after every batch size).
 """
 
@@ -33,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
 
 from naogait_jax import reference, vecmath, xla_options  # noqa: E402
-from naogait_jax.objectives import _evaluate_batch, evaluate_one  # noqa: E402
+from naogait_jax.objectives import _evaluate_batch, _evaluate_sharded, evaluate_one  # noqa: E402
 from naogait_jax.params import DEFAULT_CONFIG, PARAM_BOUNDS, GaitParams  # noqa: E402
 
 
@@ -164,6 +167,37 @@ def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
     return result
 
 
+def _sharded_versus(compiled, x, repeat: int) -> dict:
+    """The batch sharded over all devices (each scores its rows) against the one-device program,
+    calls interleaved; scores compared."""
+    from naogait_jax import sharding as shd
+
+    params = shd.shard_population(GaitParams.from_array(x))
+    sharding = shd.sharding_of(params)
+    t0 = time.perf_counter()
+    sharded = _evaluate_sharded.lower(params, DEFAULT_CONFIG, sharding).compile()
+    compile_s = time.perf_counter() - t0
+    progs = {"one": lambda: compiled(x), "sharded": lambda: sharded(params)}
+    a, _ = jax.block_until_ready(progs["one"]())
+    b = jax.block_until_ready(progs["sharded"]()).objectives
+    samples = {k: [] for k in progs}
+    for _ in range(max(repeat, 3)):
+        for k, f in progs.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f())
+            samples[k].append(time.perf_counter() - t0)
+    rate = {k: x.shape[0] / float(np.median(v)) for k, v in samples.items()}
+    a, b = np.asarray(a), np.asarray(b)
+    return {
+        "devices": jax.device_count(),
+        "compile_s": compile_s,
+        "one_device_gaits_per_s": rate["one"],
+        "sharded_gaits_per_s": rate["sharded"],
+        "sharded_over_one": rate["sharded"] / rate["one"],
+        "max_rel_diff_objectives": float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-6))),
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--max-batch", type=int, default=4096)
@@ -210,9 +244,21 @@ def main(argv=None) -> int:
         action="store_true",
         help="compile the --try-option options as one set instead of one program each",
     )
+    ap.add_argument(
+        "--host-devices",
+        type=int,
+        default=1,
+        help="make the CPU this many XLA devices and also time each batch sharded over them",
+    )
     ap.add_argument("--name", default=None, help="record name (default evaluate_<platform>)")
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
     args = ap.parse_args(argv)
+    if args.host_devices < 1:
+        ap.error(f"--host-devices must be >= 1, got {args.host_devices}")
+    if args.host_devices > 1:  # before JAX starts its CPU backend (print_environment does)
+        from naogait_jax.cli import split_host
+
+        split_host(args.host_devices)
     from naogait_jax import kinematics
 
     if args.chain_unroll is not None:
@@ -300,6 +346,20 @@ def main(argv=None) -> int:
             "vs_reference": rate * ref_s,
             "vs_python_loop": rate * loop_s,
         }
+        if args.host_devices > 1:
+            if jax.device_count() < 2 or batch % jax.device_count():
+                print(f"              (not sharded: {jax.device_count()} devices, batch {batch})")
+            else:
+                d = row["sharded"] = _sharded_versus(compiled, x, args.repeat)
+                print(
+                    f"              sharded over {d['devices']} devices:"
+                    f" {d['sharded_gaits_per_s']:10.1f} gaits/s against one device's"
+                    f" {d['one_device_gaits_per_s']:10.1f} (interleaved;"
+                    f" x{d['sharded_over_one']:.3f},"
+                    f" {work['flops'] * d['sharded_gaits_per_s'] / 1e9:.2f} GFLOP/s;"
+                    f" objectives differ by {d['max_rel_diff_objectives']:.1e} relative)",
+                    flush=True,
+                )
         if variants:
             versus = _versus(compiled, x, args.repeat, variants, args.threads)
             if args.xla_defaults:

@@ -180,7 +180,9 @@ def _leg_ik_core(p_rel, R_rel, side: str, hip_yaw_pitch):
     hip_roll = vecmath.atan2(py_safe, -pz_safe)
     # In the leg plane, a rotation Ry(a) turns a vector's angle from straight down by -a.
     ang_target = vecmath.atan2(p[0], lateral)
-    sin_knee, cos_knee = vecmath.sincos(knee)
+    # sin and cos of the knee from its cosine (knee in [0, pi]): no polynomial, no rounding of
+    # the arccos in between.
+    sin_knee, cos_knee = jnp.sqrt(1.0 - c_knee * c_knee), c_knee
     ang_leg = vecmath.atan2(-ls * sin_knee, lt + ls * cos_knee)
     hip_pitch = ang_leg - ang_target
 
@@ -194,8 +196,10 @@ def _leg_ik_core(p_rel, R_rel, side: str, hip_yaw_pitch):
         pitch_sum = vecmath.atan2(-m20, m00 + 0.0 * m20)
         ankle_roll = vecmath.atan2(-m12, m11)
     ankle_pitch = pitch_sum - hip_pitch - knee
-    # Wrap the ankle pitch into (-pi, pi] so it is comparable with joint limits.
-    ankle_pitch = vecmath.atan2(*vecmath.sincos(ankle_pitch))
+    # Wrap the ankle pitch into (-pi, pi] so it is comparable with joint limits (whole turns
+    # added: the derivatives pass unchanged).
+    turns = jnp.floor((np.pi - ankle_pitch) * (0.5 / np.pi))
+    ankle_pitch = ankle_pitch + (2.0 * np.pi) * turns
     hyp = jnp.zeros_like(knee) + hip_yaw_pitch
     return [hyp, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll], out_of_reach
 
