@@ -15,8 +15,7 @@ sin, cos, atan2 and acos instead of vecmath's; the library's options plus one mo
 library's program, calls interleaved, and compare their scores. --host-devices N makes the
 CPU N XLA devices and also times each batch sharded over them (`ng.evaluate` of a population
 from `naogait_jax.sharding.shard_population`), calls interleaved with the one-device program.
-Writes
-benchmarks/results/evaluate_<platform>.json (after every batch size).
+Writes benchmarks/results/evaluate_<platform>.json (after every batch size).
 """
 
 from __future__ import annotations
