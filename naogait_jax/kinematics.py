@@ -152,10 +152,11 @@ def _leg_ik_core(p_rel, R_rel, side: str, hip_yaw_pitch):
     lt, ls = robot.THIGH_LENGTH, robot.TIBIA_LENGTH
     p = (p_rel[0], p_rel[1] - sign * robot.HIP_OFFSET_Y, p_rel[2] + robot.HIP_OFFSET_Z)
     R = R_rel
-    if R is None and not (isinstance(hip_yaw_pitch, float) and hip_yaw_pitch == 0.0):
+    no_hyp = isinstance(hip_yaw_pitch, float) and hip_yaw_pitch == 0.0
+    if R is None and not no_hyp:
         one, zero = 1.0, 0.0
         R = ((one, zero, zero), (zero, one, zero), (zero, zero, one))
-    if not (isinstance(hip_yaw_pitch, float) and hip_yaw_pitch == 0.0):
+    if not no_hyp:
         # Ankle position and orientation in the hip frame after the HipYawPitch rotation.
         R_hyp = _rotation_tuple(robot.joint_axes(side)[0], hip_yaw_pitch)
         R_hyp_t = tuple(tuple(R_hyp[j][i] for j in range(3)) for i in range(3))

@@ -77,17 +77,8 @@ def swing_progress(s: Array, profile: str = "seed") -> Array:
 
 def quintic_hermite(t: Array, t0: Array, t1: Array, p0, v0, a0, p1, v1, a1) -> Array:
     """Quintic on [t0, t1] from (p0, v0, a0) to (p1, v1, a1), evaluated at t (not clipped)."""
-    D = t1 - t0
-    s = (t - t0) / D
-    s2, s3 = s * s, s * s * s
-    s4, s5 = s3 * s, s3 * s2
-    h00 = 1 - 10 * s3 + 15 * s4 - 6 * s5
-    h10 = s - 6 * s3 + 8 * s4 - 3 * s5
-    h20 = 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5
-    h01 = 10 * s3 - 15 * s4 + 6 * s5
-    h11 = -4 * s3 + 7 * s4 - 3 * s5
-    h21 = 0.5 * s3 - s4 + 0.5 * s5
-    return h00 * p0 + h10 * D * v0 + h20 * D * D * a0 + h01 * p1 + h11 * D * v1 + h21 * D * D * a1
+    coeffs = quintic_hermite_coefficients(t1 - t0, p0, v0, a0, p1, v1, a1)
+    return _horner(coeffs, (t - t0) / (t1 - t0))
 
 
 def quintic_hermite_coefficients(D: Array, p0, v0, a0, p1, v1, a1) -> tuple[Array, ...]:
@@ -98,6 +89,22 @@ def quintic_hermite_coefficients(D: Array, p0, v0, a0, p1, v1, a1) -> tuple[Arra
     c4 = -15.0 * dp + 8.0 * V0 + 7.0 * V1 + 1.5 * A0 - A1
     c5 = 6.0 * dp - 3.0 * V0 - 3.0 * V1 - 0.5 * A0 + 0.5 * A1
     return p0, V0, 0.5 * A0, c3, c4, c5
+
+
+def _horner(coeffs, s: Array) -> Array:
+    """sum_k coeffs[k] s^k (lowest coefficient first)."""
+    p = coeffs[-1]
+    for c in coeffs[-2::-1]:
+        p = p * s + c
+    return p
+
+
+def piece_index(starts: Array, t: Array) -> Array:
+    """int32 index of the piece t lies in, for pieces beginning at the increasing times
+    `starts` (n,): how many starts after the first t has passed (0 before the first). A compare
+    and a sum, faster here than searchsorted's loop; int32 whatever the x64 setting (mixed index
+    widths break the gradient's scatter)."""
+    return jnp.sum(starts[1:] <= t, dtype=jnp.int32)
 
 
 def piecewise_quintic(
@@ -118,15 +125,9 @@ def piecewise_quintic(
     cs = quintic_hermite_coefficients(
         D, knot_p[:-1], knot_v[:-1], knot_a[:-1], knot_p[1:], knot_v[1:], knot_a[1:]
     )
-    # The piece: how many inner knots t has passed (a compare and a sum; faster here than
-    # searchsorted's loop). int32 whatever the x64 setting (mixed index widths break the
-    # gradient's scatter).
-    i = jnp.sum(knot_t[1:-1] <= t, dtype=jnp.int32)
+    i = piece_index(t0, t)
     s = (jnp.clip(t, knot_t[0], knot_t[-1]) - t0[i]) * inv_D[i]
-    p = cs[5][i]
-    for c in cs[4::-1]:
-        p = p * s + c[i]
-    return p
+    return _horner([c[i] for c in cs], s)
 
 
 def catmull_rom_velocities(knot_t: Array, knot_p: Array) -> Array:
@@ -156,6 +157,7 @@ __all__ = [
     "swing_progress",
     "quintic_hermite",
     "quintic_hermite_coefficients",
+    "piece_index",
     "piecewise_quintic",
     "catmull_rom_velocities",
 ]

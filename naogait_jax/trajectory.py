@@ -17,6 +17,7 @@ from naogait_jax.params import GaitConfig, GaitParams
 from naogait_jax.polynomials import (
     catmull_rom_velocities,
     divided_difference_accelerations,
+    piece_index,
     piecewise_quintic,
     smoothstep5,
     swing_height,
@@ -172,7 +173,7 @@ def ankle_positions(tl: Timeline, t: Array, config: GaitConfig) -> Array:
         # derivatives pass through the swing alone.
         t_steps, dx_steps = tl.step_start[steps], dx[steps]
         before = jnp.concatenate([jnp.zeros_like(dx_steps[:1]), jnp.cumsum(dx_steps)[:-1]])
-        j = jnp.sum(t >= t_steps[1:], dtype=jnp.int32)
+        j = piece_index(t_steps, t)
         s = (t - t_steps[j]) * inv_T1
         x = before[j] + dx_steps[j] * swing_progress(s, config.swing_profile)
         rows.append(jnp.stack([x, y + 0.0 * x, fh + swing_height(s, tl.Z1)]))
