@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
 
-from naogait_jax import reference, vecmath, xla_options  # noqa: E402
+from naogait_jax import fused, reference, vecmath, xla_options  # noqa: E402
 from naogait_jax.objectives import _evaluate_batch, _evaluate_sharded, evaluate_one  # noqa: E402
 from naogait_jax.params import DEFAULT_CONFIG, PARAM_BOUNDS, GaitParams  # noqa: E402
 
@@ -60,21 +60,28 @@ def _cost(stage) -> dict:
 
 
 @contextlib.contextmanager
-def _traced_with(chain_unroll=None, vecmath_on=None):
+def _traced_with(chain_unroll=None, vecmath_on=None, kernel=None):
     """Set module switches that are read at trace time for a block (None: leave as is), with
-    JAX's caches cleared on entry and exit so that no trace of the other setting is reused."""
+    JAX's caches cleared on entry and exit so that no trace of the other setting is reused.
+    kernel: False for XLA's program instead of the GPU's fused kernel, or (block, warps) for
+    the kernel with that many gaits and warps a block."""
     from naogait_jax import kinematics
 
-    saved = kinematics._CHAIN_UNROLL, vecmath._ENABLED
+    saved = kinematics._CHAIN_UNROLL, vecmath._ENABLED, fused._ENABLED, fused.BLOCK, fused.NUM_WARPS
     if chain_unroll is not None:
         kinematics._CHAIN_UNROLL = chain_unroll
     if vecmath_on is not None:
         vecmath._ENABLED = vecmath_on
+    if kernel is False:
+        fused._ENABLED = False
+    elif kernel is not None:
+        fused.BLOCK, fused.NUM_WARPS = kernel
     jax.clear_caches()
     try:
         yield
     finally:
-        kinematics._CHAIN_UNROLL, vecmath._ENABLED = saved
+        kinematics._CHAIN_UNROLL, vecmath._ENABLED = saved[:2]
+        fused._ENABLED, fused.BLOCK, fused.NUM_WARPS = saved[2:]
         jax.clear_caches()
 
 
@@ -85,7 +92,7 @@ def _work_per_gait() -> dict:
     and fusions that recompute their producers inflate it.)"""
     # jnp's sin, cos, atan2, acos: one transcendental each, as the algorithm needs (vecmath's
     # polynomials spend about 1.1 MFLOP a gait more on them; counting those would flatter it).
-    with _traced_with(chain_unroll=True, vecmath_on=False):
+    with _traced_with(chain_unroll=True, vecmath_on=False, kernel=False):
         # Lowered for the CPU: some GPU backends count nothing before optimisation.
         x = jax.device_put(_population(1), jax.devices("cpu")[0])
         cost = _cost(jax.jit(_batch_fn).lower(x))
@@ -114,21 +121,24 @@ def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
     """The library's program against the same batch compiled otherwise, calls interleaved so that
     all see the same machine (a shared one drifts by tens of percent).
 
-    variants: name -> (library_options, extra compiler options, vecmath): "defaults" = (False,
-    {}, True) is XLA's defaults; vecmath False traces with jnp's sin, cos, atan2 and acos instead
-    of `naogait_jax.vecmath`'s. Returns name -> speed-up and how far its scores differ.
+    variants: name -> (library_options, extra compiler options, vecmath, kernel): "defaults" =
+    (False, {}, True, None) is XLA's defaults; vecmath False traces with jnp's sin, cos, atan2
+    and acos instead of `naogait_jax.vecmath`'s; kernel False traces XLA's program instead of
+    the GPU's fused kernel, (block, warps) the kernel so shaped, None the library's choice.
+    Returns name -> speed-up and how far its scores differ.
     """
 
     def build(item):
-        lib, extra, vec = item
+        lib, extra = item[:2]
         return aot_compile(_batch_fn, x, library_options=lib, compiler_options=extra)
 
     def build_traced_apart(item):  # a module switch is read at trace time: one at a time
-        with _traced_with(vecmath_on=item[2]):
+        with _traced_with(vecmath_on=item[2], kernel=item[3]):
             return build(item)
 
-    built = {k: build_traced_apart(v) for k, v in variants.items() if not v[2]}
-    same_trace = {k: v for k, v in variants.items() if v[2]}
+    apart = lambda v: not v[2] or v[3] is not None
+    built = {k: build_traced_apart(v) for k, v in variants.items() if apart(v)}
+    same_trace = {k: v for k, v in variants.items() if not apart(v)}
     with ThreadPoolExecutor(max_workers=max(threads, 1)) as ex:
         built.update(zip(same_trace, ex.map(build, same_trace.values()), strict=True))
     built = {k: built[k] for k in variants}
@@ -229,6 +239,20 @@ def main(argv=None) -> int:
         " naogait_jax.vecmath (default: the library's, cpu)",
     )
     ap.add_argument(
+        "--versus-xla-program",
+        action="store_true",
+        help="on a GPU, also time each batch as XLA's program instead of the fused kernel"
+        " (naogait_jax.fused), calls interleaved",
+    )
+    ap.add_argument(
+        "--try-kernel",
+        action="append",
+        default=[],
+        metavar="BLOCK/WARPS",
+        help="on a GPU, also time the fused kernel with BLOCK gaits and WARPS warps a block"
+        " (repeatable), calls interleaved",
+    )
+    ap.add_argument(
         "--try-option",
         type=_parse_option,
         action="append",
@@ -267,14 +291,21 @@ def main(argv=None) -> int:
             kinematics._CHAIN_UNROLL = int(args.chain_unroll)
         else:
             ap.error(f"--chain-unroll must be 'full' or a count >= 1, got {args.chain_unroll!r}")
-    variants = {"defaults": (False, {}, True)} if args.xla_defaults else {}
+    variants = {"defaults": (False, {}, True, None)} if args.xla_defaults else {}
     if args.versus_xla_math:
-        variants["xla_math"] = (True, {}, False)
+        variants["xla_math"] = (True, {}, False, None)
+    if args.versus_xla_program:
+        variants["xla_program"] = (True, {}, True, False)
+    for text in args.try_kernel:
+        block, _, warps = text.partition("/")
+        if not (block.isdigit() and warps.isdigit()):
+            ap.error(f"--try-kernel needs BLOCK/WARPS, got {text!r}")
+        variants[f"kernel_{block}_{warps}"] = (True, {}, True, (int(block), int(warps)))
     if args.try_option and args.try_options_together:
         together = {k: v for _, o in args.try_option for k, v in o.items()}
-        variants[",".join(n for n, _ in args.try_option)] = (True, together, True)
+        variants[",".join(n for n, _ in args.try_option)] = (True, together, True, None)
     else:
-        variants.update({n: (True, o, True) for n, o in args.try_option})
+        variants.update({n: (True, o, True, None) for n, o in args.try_option})
     if args.vecmath_platforms is not None:
         vecmath._PLATFORMS = tuple(p for p in args.vecmath_platforms.split(",") if p)
     env = print_environment()
@@ -314,6 +345,11 @@ def main(argv=None) -> int:
         "config": DEFAULT_CONFIG.to_dict(),
         "chain_unroll": kinematics._chain_unroll(),
         "vecmath_platforms": list(vecmath._PLATFORMS),
+        "fused_kernel": (
+            {"block": fused.BLOCK, "num_warps": fused.NUM_WARPS}
+            if fused.available(jnp.float32)
+            else None
+        ),
         "work_per_gait": work,
         "reference_s_per_gait": ref_s,
         "python_loop_s_per_gait": loop_s,

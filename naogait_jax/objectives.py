@@ -13,10 +13,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from naogait_jax import robot, xla_options
+from naogait_jax import fused, robot, xla_options
 from naogait_jax import sharding as shd
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams, bounds_arrays
-from naogait_jax.plan import GaitPlan, _plan
+from naogait_jax.plan import GaitPlan, _plan, walk_state_on
+from naogait_jax.trajectory import is_steady, sample_time, steady_mask, timeline
 
 Array = jnp.ndarray
 
@@ -35,8 +36,8 @@ SAGITTAL = np.array([2, 3, 4, 8, 9, 10])  # HipPitch, KneePitch, AnklePitch of b
 
 
 def _sagittal(x: Array) -> Array:
-    # Static slices rather than an index array: robust to switching x64 on and off.
-    return jnp.concatenate([x[:, 2:5], x[:, 8:11]], axis=1)
+    # (12,) -> (6,). Static slices rather than an index array: robust to switching x64 on and off.
+    return jnp.concatenate([x[2:5], x[8:11]])
 
 
 H_MIN = 1e-3  # [m] F_v = T / max(H, H_MIN) keeps H = 0 finite
@@ -56,40 +57,59 @@ class Evaluation(NamedTuple):
     diagnostics: dict
 
 
-def score_plan(params: GaitParams, plan: GaitPlan, config: GaitConfig) -> Evaluation:
-    """Objectives and violation of one gait from its plan."""
-    dtype = plan.q.dtype
-    steady = jnp.asarray(plan.steady, dtype)
+class SampleTerms(NamedTuple):
+    """One sample's share of a gait's scores (scalars): the objectives' sums over the steady
+    samples and the constraint terms' maxima over the walk (all >= 0, so 0 starts both)."""
+
+    sums: tuple  # steady * (ZMP error [m], sagittal power [W], sagittal |torque| sum [N m])
+    maxima: tuple  # 12 joint-limit overshoots [rad], then reach, zmp, speed, torque, ground
+
+
+def sample_terms(
+    q, qd, tau, zmp, zmp_ref, margin, out_of_reach, ankle_z, steady, config: GaitConfig
+) -> SampleTerms:
+    """`SampleTerms` of one sample: q, qd, tau (12,); zmp, zmp_ref (2,); margin (); out_of_reach
+    (2,); ankle_z (2,) left and right ankle heights [m]; steady () 0/1 weight of the sample."""
+    dtype = q.dtype
+    dist = jnp.sqrt(jnp.sum((zmp - zmp_ref) ** 2) + 1e-18)
+    power = jnp.sum(jnp.abs(_sagittal(tau * qd)))  # [W]
+    torque_sum = jnp.sum(jnp.abs(_sagittal(tau)))
+    lim = jnp.asarray(robot.JOINT_LIMITS, dtype)
+    over = jnp.maximum(q - lim[:, 1], 0.0) + jnp.maximum(lim[:, 0] - q, 0.0)
+    vmax = jnp.asarray(np.tile(robot.JOINT_MAX_SPEED, 2), dtype)
+    tmax = jnp.asarray(np.tile(robot.JOINT_STALL_TORQUE, 2), dtype)
+    sole_low = jnp.minimum(ankle_z[0], ankle_z[1]) - robot.FOOT_HEIGHT
+    maxima = (
+        *(over[j] for j in range(12)),
+        jnp.sum(out_of_reach) / _LENGTH_SCALE,
+        jnp.maximum(config.zmp_margin - margin, 0.0) / _LENGTH_SCALE,
+        jnp.max(jnp.maximum(jnp.abs(qd) / vmax - 1.0, 0.0)),
+        jnp.max(jnp.maximum(jnp.abs(tau) / tmax - 1.0, 0.0)),
+        jnp.maximum(-sole_low, 0.0) / _LENGTH_SCALE,
+    )
+    return SampleTerms((steady * dist, steady * power, steady * torque_sum), maxima)
+
+
+def finish_scores(params: GaitParams, terms: SampleTerms, config: GaitConfig) -> Evaluation:
+    """Objectives and violation of one gait from its `SampleTerms` summed (sums) and maximised
+    (maxima) over the walk's samples."""
+    dtype = terms.sums[0].dtype
     n_steady = config.n_steps - 1
+    steady_count = float(np.sum(steady_mask(config)))
     T = jnp.maximum(jnp.asarray(params.T, dtype), 0.05)
     H = jnp.asarray(params.H, dtype)
-
-    dist = jnp.sqrt(jnp.sum((plan.zmp - plan.zmp_ref) ** 2, -1) + 1e-18)
-    S = jnp.sum(steady * dist) / n_steady
-    S_mean = jnp.sum(steady * dist) / jnp.sum(steady)
-
+    dist_sum, power_sum, torque_sum = terms.sums
+    S = dist_sum / n_steady
     dt = T / config.samples_per_step
-    power = jnp.abs(_sagittal(plan.tau) * _sagittal(plan.qd))  # (K, 6) [W]
-    E = dt * jnp.sum(steady[:, None] * power) / n_steady
-    E_torque = jnp.sum(steady * jnp.sum(jnp.abs(_sagittal(plan.tau)), -1)) / jnp.sum(steady)
+    E = dt * power_sum / n_steady
     F_v = T / jnp.maximum(H, H_MIN)
 
     lo, hi = bounds_arrays(dtype)
     x = jnp.stack([jnp.asarray(v, dtype) for v in params])
     bounds = jnp.sum((jnp.maximum(lo - x, 0.0) + jnp.maximum(x - hi, 0.0)) / (hi - lo))
-    lim = jnp.asarray(robot.JOINT_LIMITS, dtype)
-    over = jnp.maximum(plan.q - lim[:, 1], 0.0) + jnp.maximum(lim[:, 0] - plan.q, 0.0)
-    joint_limits = jnp.sum(jnp.max(over, axis=0))
-    reach = jnp.max(jnp.sum(plan.out_of_reach, -1)) / _LENGTH_SCALE
-    zmp = jnp.max(jnp.maximum(config.zmp_margin - plan.margin, 0.0)) / _LENGTH_SCALE
-    vmax = jnp.asarray(np.tile(robot.JOINT_MAX_SPEED, 2), dtype)
-    speed = jnp.max(jnp.maximum(jnp.abs(plan.qd) / vmax - 1.0, 0.0))
-    tmax = jnp.asarray(np.tile(robot.JOINT_STALL_TORQUE, 2), dtype)
-    torque = jnp.max(jnp.maximum(jnp.abs(plan.tau) / tmax - 1.0, 0.0))
-    sole_low = jnp.minimum(plan.left_ankle[:, 2], plan.right_ankle[:, 2]) - robot.FOOT_HEIGHT
-    ground = jnp.max(jnp.maximum(-sole_low, 0.0)) / _LENGTH_SCALE
-
-    terms = dict(
+    joint_limits = sum(terms.maxima[1:12], terms.maxima[0])
+    reach, zmp, speed, torque, ground = terms.maxima[12:]
+    terms_by_name = dict(
         bounds=bounds,
         joint_limits=joint_limits,
         reach=reach,
@@ -98,9 +118,59 @@ def score_plan(params: GaitParams, plan: GaitPlan, config: GaitConfig) -> Evalua
         torque=torque,
         ground=ground,
     )
-    violation = sum(terms.values())
-    diagnostics = dict(S_mean=S_mean, E_torque=E_torque, speed_mps=H / T, **terms)
+    violation = sum(terms_by_name.values())
+    diagnostics = dict(
+        S_mean=dist_sum / steady_count,
+        E_torque=torque_sum / steady_count,
+        speed_mps=H / T,
+        **terms_by_name,
+    )
     return Evaluation(jnp.stack([S, E, F_v]), violation, diagnostics)
+
+
+def score_plan(params: GaitParams, plan: GaitPlan, config: GaitConfig) -> Evaluation:
+    """Objectives and violation of one gait from its plan."""
+    ankle_z = jnp.stack([plan.left_ankle[:, 2], plan.right_ankle[:, 2]], -1)
+    per_sample = jax.vmap(lambda *a: sample_terms(*a, config))(
+        plan.q,
+        plan.qd,
+        plan.tau,
+        plan.zmp,
+        plan.zmp_ref,
+        plan.margin,
+        plan.out_of_reach,
+        ankle_z,
+        jnp.asarray(plan.steady, plan.q.dtype),
+    )
+    reduced = SampleTerms(
+        tuple(jnp.sum(v) for v in per_sample.sums), tuple(jnp.max(v) for v in per_sample.maxima)
+    )
+    return finish_scores(params, reduced, config)
+
+
+def evaluate_one_by_samples(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluation:
+    """`evaluate_one`'s scores by a loop over the walk's samples, accumulating each sample's
+    `SampleTerms`, instead of a plan of the whole walk: the same functions, summed in another
+    order. What the GPU's fused kernel runs (`naogait_jax.fused`); a loop carries 20 numbers
+    where the plan holds every sample's."""
+    tl = timeline(params, config)
+    dtype = tl.T.dtype
+
+    def body(k, acc):
+        s = walk_state_on(tl, sample_time(tl, k, config), config)
+        steady = is_steady(k, config).astype(dtype)
+        st = sample_terms(
+            s.q, s.qd, s.tau, s.zmp, s.zmp_ref, s.margin, s.out_of_reach, s.ankles[:, 2],
+            steady, config,
+        )  # fmt: skip
+        return SampleTerms(
+            tuple(a + b for a, b in zip(acc.sums, st.sums, strict=True)),
+            tuple(jnp.maximum(a, b) for a, b in zip(acc.maxima, st.maxima, strict=True)),
+        )
+
+    zero = jnp.zeros((), dtype)
+    init = SampleTerms((zero,) * 3, (zero,) * 17)
+    return finish_scores(params, jax.lax.fori_loop(0, config.n_samples, body, init), config)
 
 
 def _evaluate_one(params: GaitParams, config: GaitConfig) -> Evaluation:
@@ -142,6 +212,8 @@ def _cpu_chunk(n: int) -> int | None:
 
 def _evaluate_local(params: GaitParams, config: GaitConfig) -> Evaluation:
     """Scores of the (n,) population held on one device (traced; no jit of its own)."""
+    if fused.available(params.T.dtype):
+        return fused.evaluate_fused(params, config)
     one = lambda p: _evaluate_one_jit(p, config)
     chunk = _cpu_chunk(params.T.shape[0]) if jax.default_backend() == "cpu" else None
     if chunk is not None:
@@ -182,5 +254,8 @@ def evaluate(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluat
 @xla_options.jit(static_argnames=("config",))
 def evaluate_array(x: Array, config: GaitConfig = DEFAULT_CONFIG) -> tuple[Array, Array]:
     """Optimiser-facing form: x (N, 6) in GaitParams field order -> (F (N, 3), violation (N,))."""
-    ev = jax.vmap(lambda row: _evaluate_one_jit(GaitParams.from_array(row), config))(x)
+    if fused.available(x.dtype):
+        ev = fused.evaluate_fused(GaitParams.from_array(x), config)
+    else:
+        ev = jax.vmap(lambda row: _evaluate_one_jit(GaitParams.from_array(row), config))(x)
     return ev.objectives, ev.violation

@@ -76,7 +76,12 @@ def walk_state(params: GaitParams, t: Array, config: GaitConfig = DEFAULT_CONFIG
     Joint velocities and accelerations are exact time derivatives of paths + IK (nested
     forward-mode autodiff); body motion follows from them by exact rigid-body kinematics.
     """
-    tl = timeline(params, config)
+    return walk_state_on(timeline(params, config), t, config)
+
+
+def walk_state_on(tl: Timeline, t: Array, config: GaitConfig = DEFAULT_CONFIG) -> WalkState:
+    """`walk_state` from the gait's `Timeline` (computed once per gait by a caller that loops
+    over the samples)."""
     t = jnp.asarray(t, tl.T.dtype)
     one = jnp.ones_like(t)
 

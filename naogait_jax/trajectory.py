@@ -206,6 +206,28 @@ def sample_times(tl: Timeline, config: GaitConfig) -> Array:
     return jnp.concatenate([start, steps, stop])
 
 
+def sample_time(tl: Timeline, k: Array, config: GaitConfig) -> Array:
+    """Time [s] of sample k (int, 0 <= k < K) of the walk's grid: `sample_times(tl)[k]`, by the
+    same arithmetic, without building the grid (for a loop over the samples)."""
+    dtype = tl.T.dtype
+    S0, sps, n = config.start_samples, config.samples_per_step, config.n_steps
+    k = jnp.asarray(k, jnp.int32)
+    f = lambda i: i.astype(dtype)
+    t_start = f(k) / S0 * config.start_duration
+    j = jnp.clip((k - S0) // sps, 0, n - 1)
+    t_step = (config.start_duration + f(j) * tl.T) + f(k - S0 - j * sps) / sps * tl.T
+    t_n = tl.step_start[n]
+    t_stop = t_n + f(k - S0 - n * sps) / config.stop_samples * (tl.t_end - t_n)
+    return jnp.where(k < S0, t_start, jnp.where(k < S0 + n * sps, t_step, t_stop))
+
+
+def is_steady(k: Array, config: GaitConfig) -> Array:
+    """bool: sample k (int) lies in the steady steps (`steady_mask(config)[k]`)."""
+    a = config.start_samples + config.samples_per_step
+    k = jnp.asarray(k)
+    return (k >= a) & (k < config.start_samples + config.n_steps * config.samples_per_step)
+
+
 def steady_mask(config: GaitConfig) -> np.ndarray:
     """(K,) static bool mask of the steady samples (steps 2..n)."""
     m = np.zeros(config.n_samples, bool)

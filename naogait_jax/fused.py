@@ -1,0 +1,161 @@
+"""The whole evaluation of a population as one GPU kernel (Pallas on Triton).
+
+XLA compiles `objectives.evaluate` into about 80 kernels that pass the walk's samples between
+them through the GPU's memory: about 1.9 MB a gait, which bounds its speed. Here one kernel
+scores a block of gaits, a gait a lane: it loops over the walk's samples and keeps everything a
+sample needs, and the scores' running sums and maxima, in registers. The kernel's arithmetic is
+`objectives.evaluate_one_by_samples`, the same functions as `evaluate`'s, turned into
+operations on lanes by `naogait_jax.scalarize`.
+
+`evaluate_fused(params, config)` is `evaluate`'s batch on a GPU in float32 (the default there:
+`objectives._evaluate_local` picks it; NAOGAIT_FUSED=0 keeps XLA's program). Its derivatives
+are those of `evaluate`'s XLA program (a custom JVP rule), so `jax.grad` and `jax.jvp` through
+it work as before. `interpret=True` runs the kernel's body on any backend, the whole batch as
+one block without Pallas (for tests: op by op under `jax.disable_jit`, it needs no compile).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+
+import jax
+import jax.numpy as jnp
+from jax.experimental import pallas as pl
+
+from naogait_jax import scalarize
+from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams
+
+Array = jnp.ndarray
+
+BLOCK = 128  # gaits a kernel instance scores (one a lane)
+NUM_WARPS = 4  # 32 lanes a warp: one gait a thread
+
+
+def _evaluate_one_by_samples(config: GaitConfig):
+    from naogait_jax.objectives import evaluate_one_by_samples
+
+    return lambda *fields: evaluate_one_by_samples(GaitParams(*fields), config)
+
+
+@functools.cache
+def _score_structure(config: GaitConfig):
+    """The treedef and leaf shapes of one gait's `Evaluation`."""
+    from naogait_jax.objectives import evaluate_one_by_samples
+
+    one = GaitParams(*(jax.ShapeDtypeStruct((), jnp.float32) for _ in GaitParams._fields))
+    shapes = jax.eval_shape(lambda p: evaluate_one_by_samples(p, config), one)
+    return jax.tree.structure(shapes), [s.shape for s in jax.tree.leaves(shapes)]
+
+
+def _kernel(*refs, config: GaitConfig, block: int):
+    n_in = len(GaitParams._fields)
+    ins, outs = refs[:n_in], refs[n_in:]
+    example = [jnp.zeros((), jnp.float32)] * n_in
+    results = scalarize.run_lanes(
+        _evaluate_one_by_samples(config), example, [r[...] for r in ins], block
+    )
+    flat = [e for r in results for e in r.flat]
+    for ref, e in zip(outs, flat, strict=True):
+        ref[...] = jnp.broadcast_to(jnp.asarray(e, ref.dtype), (block,))
+
+
+class _Ref:
+    """A stand-in for a kernel's block reference: `ref[...]` reads and writes a value."""
+
+    def __init__(self, value=None):
+        self.value = value
+        self.dtype = jnp.float32
+
+    def __getitem__(self, _):
+        return self.value
+
+    def __setitem__(self, _, value):
+        self.value = value
+
+
+def _pallas_scores(columns, config: GaitConfig, block: int, num_warps: int, interpret: bool):
+    """The kernel over (n,) parameter columns, n a multiple of block: flat score columns."""
+    n = columns[0].shape[0]
+    _, shapes = _score_structure(config)
+    n_out = sum(math.prod(s) for s in shapes)
+    body = functools.partial(_kernel, config=config, block=block)
+    if interpret:  # the kernel's body on the whole batch as one block, without Pallas
+        outs = [_Ref() for _ in range(n_out)]
+        functools.partial(_kernel, config=config, block=n)(*map(_Ref, columns), *outs)
+        return [o.value for o in outs]
+    from jax.experimental.pallas import triton as plt
+
+    spec = pl.BlockSpec((block,), lambda i: (i,))
+    call = pl.pallas_call(
+        body,
+        out_shape=[jax.ShapeDtypeStruct((n,), jnp.float32)] * n_out,
+        grid=(n // block,),
+        in_specs=[spec] * len(columns),
+        out_specs=[spec] * n_out,
+        compiler_params=plt.CompilerParams(num_warps=num_warps, num_stages=1),
+        name="naogait_evaluate",
+    )
+    return call(*columns)
+
+
+def _assemble(flat, config: GaitConfig):
+    """Flat (n,) score columns -> an `Evaluation` with a leading n axis."""
+    treedef, shapes = _score_structure(config)
+    leaves, i = [], 0
+    for s in shapes:
+        size = math.prod(s)
+        cols = flat[i : i + size]
+        leaves.append(cols[0] if s == () else jnp.stack(cols, -1).reshape(cols[0].shape + s))
+        i += size
+    return jax.tree.unflatten(treedef, leaves)
+
+
+def _xla_scores(params: GaitParams, config: GaitConfig):
+    from naogait_jax.objectives import _evaluate_one_jit
+
+    return jax.vmap(lambda p: _evaluate_one_jit(p, config))(params)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2, 3, 4))
+def _fused(params: GaitParams, config, block, num_warps, interpret):
+    n = params.T.shape[0]
+    pad = (-n) % block
+    # Whole blocks: the last gait repeated (a valid gait, so the padding stays finite).
+    cols = [jnp.pad(jnp.asarray(v, jnp.float32), (0, pad), mode="edge") for v in params]
+    flat = _pallas_scores(cols, config, block, num_warps, interpret)
+    return _assemble([c[:n] for c in flat], config)
+
+
+@_fused.defjvp
+def _fused_jvp(config, block, num_warps, interpret, primals, tangents):
+    # Derivatives from evaluate's XLA program (the kernel has no rule of its own).
+    return jax.jvp(lambda p: _xla_scores(p, config), primals, tangents)
+
+
+def evaluate_fused(
+    params: GaitParams,
+    config: GaitConfig = DEFAULT_CONFIG,
+    *,
+    block: int = BLOCK,
+    num_warps: int = NUM_WARPS,
+    interpret: bool = False,
+):
+    """Scores of a population, params fields (N,) float32 -> `Evaluation` with a leading N
+    axis, by one Pallas kernel (see the module's docstring). Same values as `evaluate` to
+    float32 rounding; differentiable (by `evaluate`'s program)."""
+    if block < 1 or block & (block - 1):
+        raise ValueError(f"evaluate_fused: block must be a power of two, got {block}")
+    params = GaitParams(*(jnp.asarray(v, jnp.float32) for v in params))
+    return _fused(params, config, block, num_warps, interpret)
+
+
+# Whether `evaluate` takes the kernel where it can: NAOGAIT_FUSED=0 in the environment keeps
+# XLA's program (read at trace time; benchmarks switch it to time both, clearing JAX's caches).
+_ENABLED = os.environ.get("NAOGAIT_FUSED", "1") != "0"
+
+
+def available(dtype) -> bool:
+    """Whether `evaluate` takes the fused kernel: on a GPU, for float32 gaits."""
+    return _ENABLED and jax.default_backend() == "gpu" and jnp.dtype(dtype) == jnp.float32
