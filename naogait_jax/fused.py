@@ -7,8 +7,8 @@ sample needs, and the scores' running sums and maxima, in registers. The kernel'
 `objectives.evaluate_one_by_samples`, the same functions as `evaluate`'s, turned into
 operations on lanes by `naogait_jax.scalarize`.
 
-`evaluate_fused(params, config)` is `evaluate`'s batch on a GPU in float32 (the default there:
-`objectives._evaluate_local` picks it; NAOGAIT_FUSED=0 keeps XLA's program). Its derivatives
+`evaluate_fused(params, config)` is `evaluate`'s batch on a GPU in float32 where it is switched
+on (NAOGAIT_FUSED=1; `objectives._evaluate_local` then picks it). Its derivatives
 are those of `evaluate`'s XLA program (a custom JVP rule), so `jax.grad` and `jax.jvp` through
 it work as before. `interpret=True` runs the kernel's body on any backend, the whole batch as
 one block without Pallas (for tests: op by op under `jax.disable_jit`, it needs no compile).
@@ -151,9 +151,10 @@ def evaluate_fused(
     return _fused(params, config, block, num_warps, interpret)
 
 
-# Whether `evaluate` takes the kernel where it can: NAOGAIT_FUSED=0 in the environment keeps
-# XLA's program (read at trace time; benchmarks switch it to time both, clearing JAX's caches).
-_ENABLED = os.environ.get("NAOGAIT_FUSED", "1") != "0"
+# Whether `evaluate` takes the kernel where it can: NAOGAIT_FUSED=1 in the environment turns it
+# on (read at trace time; benchmarks switch it to time both, clearing JAX's caches). Off by
+# default until its speed on a GPU has been measured (BENCHMARKS.md).
+_ENABLED = os.environ.get("NAOGAIT_FUSED", "0") == "1"
 
 
 def available(dtype) -> bool:
