@@ -117,10 +117,13 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2)
 def check_writable(folder: str | os.PathLike) -> Path:
     """Create ``folder`` if needed and prove it writable; raises OSError with a clear message."""
     folder = Path(folder)
+    # A name of this process's own: the processes of a --distributed run all check the folder
+    # at once, and one's unlink must not remove another's file.
+    probe = folder / f".write_test.{os.getpid()}"
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(folder / ".write_test", b"")
-        os.unlink(folder / ".write_test")
+        atomic_write_bytes(probe, b"")
+        os.unlink(probe)
     except OSError as e:
         raise OSError(
             f"cannot write to the results folder {str(folder)!r}: {e.strerror or e}"

@@ -405,6 +405,32 @@ def test_nondominated_mask_matches_brute_force():
         assert mask[i] == (v[i] <= 0 and not dominated)
 
 
+def test_processes_checking_one_folder_at_once_do_not_collide(tmp_path):
+    """The processes of a --distributed run check the results folder at the same moment: one's
+    write test must not remove the other's file (it did, and a run failed to start)."""
+    start = time.time() + 8.0  # both processes import first, then loop over the same second
+    code = (
+        "import sys, time\n"
+        "from naogait_jax import io\n"
+        "start = float(sys.argv[2])\n"
+        "time.sleep(max(start - time.time(), 0.0))\n"
+        "while time.time() < start + 1.5:\n"
+        "    io.check_writable(sys.argv[1])\n"
+    )
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(tmp_path / "run"), str(start)],
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
+        for _ in range(2)
+    ]
+    errs = [p.communicate(timeout=120)[1] for p in procs]
+    assert all(p.returncode == 0 for p in procs), "\n".join(errs)
+    assert list((tmp_path / "run").iterdir()) == []
+
+
 def test_atomic_write_and_checkpoint_round_trip(tmp_path):
     arrays = {"a": np.arange(5, dtype=np.float32), "b": np.eye(2, dtype=np.int32)}
     io.save_checkpoint(tmp_path / "c.npz", arrays, {"generation": 7, "x": [1.5, None]})
