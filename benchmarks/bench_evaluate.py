@@ -75,6 +75,7 @@ def _traced_with(chain_unroll=None, vecmath_on=None, kernel=None):
     if kernel is False:
         fused._ENABLED = False
     elif kernel is not None:
+        fused._ENABLED = True
         fused.BLOCK, fused.NUM_WARPS = kernel
     jax.clear_caches()
     try:
@@ -241,16 +242,16 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--versus-xla-program",
         action="store_true",
-        help="on a GPU, also time each batch as XLA's program instead of the fused kernel"
-        " (naogait_jax.fused), calls interleaved",
+        help="on a GPU with NAOGAIT_FUSED=1, also time each batch as XLA's program instead of"
+        " the fused kernel (naogait_jax.fused), calls interleaved",
     )
     ap.add_argument(
         "--try-kernel",
         action="append",
         default=[],
         metavar="BLOCK/WARPS",
-        help="on a GPU, also time the fused kernel with BLOCK gaits and WARPS warps a block"
-        " (repeatable), calls interleaved",
+        help="on a GPU, also time the fused kernel (naogait_jax.fused, switched on for it) with"
+        " BLOCK gaits and WARPS warps a block (repeatable), calls interleaved",
     )
     ap.add_argument(
         "--try-option",

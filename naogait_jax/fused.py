@@ -22,7 +22,6 @@ import os
 
 import jax
 import jax.numpy as jnp
-from jax.experimental import pallas as pl
 
 from naogait_jax import scalarize
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams
@@ -85,6 +84,8 @@ def _pallas_scores(columns, config: GaitConfig, block: int, num_warps: int, inte
         outs = [_Ref() for _ in range(n_out)]
         functools.partial(_kernel, config=config, block=n)(*map(_Ref, columns), *outs)
         return [o.value for o in outs]
+    # Imported here: the library imports without Pallas, which only this path needs.
+    from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as plt
 
     spec = pl.BlockSpec((block,), lambda i: (i,))
@@ -138,13 +139,16 @@ def evaluate_fused(
     params: GaitParams,
     config: GaitConfig = DEFAULT_CONFIG,
     *,
-    block: int = BLOCK,
-    num_warps: int = NUM_WARPS,
+    block: int | None = None,
+    num_warps: int | None = None,
     interpret: bool = False,
 ):
     """Scores of a population, params fields (N,) float32 -> `Evaluation` with a leading N
     axis, by one Pallas kernel (see the module's docstring). Same values as `evaluate` to
-    float32 rounding; differentiable (by `evaluate`'s program)."""
+    float32 rounding; differentiable (by `evaluate`'s program). block and num_warps: gaits and
+    warps a kernel instance (default: the module's BLOCK and NUM_WARPS, read at trace time)."""
+    block = BLOCK if block is None else block
+    num_warps = NUM_WARPS if num_warps is None else num_warps
     if block < 1 or block & (block - 1):
         raise ValueError(f"evaluate_fused: block must be a power of two, got {block}")
     params = GaitParams(*(jnp.asarray(v, jnp.float32) for v in params))
