@@ -118,6 +118,18 @@ def _parse_option(text: str) -> tuple[str, dict]:
     return text, {key: _option_value(value)}
 
 
+def _rates_in_turn(calls: dict, n: int, repeat: int) -> dict:
+    """Gaits/s of each of `calls` (name -> a call scoring n gaits), called in turn, at least 3
+    rounds, so that all see the same machine (a shared one drifts by tens of percent)."""
+    samples = {k: [] for k in calls}
+    for _ in range(max(repeat, 3)):
+        for k, f in calls.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f())
+            samples[k].append(time.perf_counter() - t0)
+    return {k: n / float(np.median(v)) for k, v in samples.items()}
+
+
 def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
     """The library's program against the same batch compiled otherwise, calls interleaved so that
     all see the same machine (a shared one drifts by tens of percent).
@@ -145,13 +157,7 @@ def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
     built = {k: built[k] for k in variants}
     progs = {"library": compiled, **{k: c for k, (c, _) in built.items()}}
     outs = {k: [np.asarray(a) for a in jax.block_until_ready(c(x))] for k, c in progs.items()}
-    samples = {k: [] for k in progs}
-    for _ in range(max(repeat, 3)):
-        for k, c in progs.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(c(x))
-            samples[k].append(time.perf_counter() - t0)
-    rate = {k: x.shape[0] / float(np.median(v)) for k, v in samples.items()}
+    rate = _rates_in_turn({k: lambda c=c: c(x) for k, c in progs.items()}, x.shape[0], repeat)
     a, va = outs["library"]
     result = {}
     for k in variants:
@@ -190,13 +196,7 @@ def _sharded_versus(compiled, x, repeat: int) -> dict:
     progs = {"one": lambda: compiled(x), "sharded": lambda: sharded(params)}
     a, _ = jax.block_until_ready(progs["one"]())
     b = jax.block_until_ready(progs["sharded"]()).objectives
-    samples = {k: [] for k in progs}
-    for _ in range(max(repeat, 3)):
-        for k, f in progs.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(f())
-            samples[k].append(time.perf_counter() - t0)
-    rate = {k: x.shape[0] / float(np.median(v)) for k, v in samples.items()}
+    rate = _rates_in_turn(progs, x.shape[0], repeat)
     a, b = np.asarray(a), np.asarray(b)
     return {
         "devices": jax.device_count(),

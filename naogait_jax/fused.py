@@ -32,29 +32,22 @@ BLOCK = 128  # gaits a kernel instance scores (one a lane)
 NUM_WARPS = 4  # 32 lanes a warp: one gait a thread
 
 
-def _evaluate_one_by_samples(config: GaitConfig):
-    from naogait_jax.objectives import evaluate_one_by_samples
+def _traced(config: GaitConfig):
+    """One gait's scores by samples, traced once for the kernel: its ClosedJaxpr (six float32
+    scalars in), and the treedef and leaf shapes of its `Evaluation`."""
+    from naogait_jax.objectives import evaluate_one_by_samples  # objectives imports this module
 
-    return lambda *fields: evaluate_one_by_samples(GaitParams(*fields), config)
-
-
-@functools.cache
-def _score_structure(config: GaitConfig):
-    """The treedef and leaf shapes of one gait's `Evaluation`."""
-    from naogait_jax.objectives import evaluate_one_by_samples
-
-    one = GaitParams(*(jax.ShapeDtypeStruct((), jnp.float32) for _ in GaitParams._fields))
-    shapes = jax.eval_shape(lambda p: evaluate_one_by_samples(p, config), one)
-    return jax.tree.structure(shapes), [s.shape for s in jax.tree.leaves(shapes)]
+    fn = lambda *fields: evaluate_one_by_samples(GaitParams(*fields), config)
+    example = [jax.ShapeDtypeStruct((), jnp.float32)] * len(GaitParams._fields)
+    with jax.disable_jit(False):  # the sample loop stays a loop, also under disable_jit
+        closed, shapes = jax.make_jaxpr(fn, return_shape=True)(*example)
+    return closed, jax.tree.structure(shapes), [s.shape for s in jax.tree.leaves(shapes)]
 
 
-def _kernel(*refs, config: GaitConfig, block: int):
+def _kernel(*refs, closed, block: int):
     n_in = len(GaitParams._fields)
     ins, outs = refs[:n_in], refs[n_in:]
-    example = [jnp.zeros((), jnp.float32)] * n_in
-    results = scalarize.run_lanes(
-        _evaluate_one_by_samples(config), example, [r[...] for r in ins], block
-    )
+    results = scalarize.run_jaxpr_lanes(closed, [r[...] for r in ins], block)
     flat = [e for r in results for e in r.flat]
     for ref, e in zip(outs, flat, strict=True):
         ref[...] = jnp.broadcast_to(jnp.asarray(e, ref.dtype), (block,))
@@ -74,15 +67,12 @@ class _Ref:
         self.value = value
 
 
-def _pallas_scores(columns, config: GaitConfig, block: int, num_warps: int, interpret: bool):
-    """The kernel over (n,) parameter columns, n a multiple of block: flat score columns."""
+def _pallas_scores(columns, closed, n_out: int, block: int, num_warps: int, interpret: bool):
+    """The kernel over (n,) parameter columns, n a multiple of block: n_out flat score columns."""
     n = columns[0].shape[0]
-    _, shapes = _score_structure(config)
-    n_out = sum(math.prod(s) for s in shapes)
-    body = functools.partial(_kernel, config=config, block=block)
     if interpret:  # the kernel's body on the whole batch as one block, without Pallas
         outs = [_Ref() for _ in range(n_out)]
-        functools.partial(_kernel, config=config, block=n)(*map(_Ref, columns), *outs)
+        _kernel(*map(_Ref, columns), *outs, closed=closed, block=n)
         return [o.value for o in outs]
     # Imported here: the library imports without Pallas, which only this path needs.
     from jax.experimental import pallas as pl
@@ -90,7 +80,7 @@ def _pallas_scores(columns, config: GaitConfig, block: int, num_warps: int, inte
 
     spec = pl.BlockSpec((block,), lambda i: (i,))
     call = pl.pallas_call(
-        body,
+        functools.partial(_kernel, closed=closed, block=block),
         out_shape=[jax.ShapeDtypeStruct((n,), jnp.float32)] * n_out,
         grid=(n // block,),
         in_specs=[spec] * len(columns),
@@ -101,9 +91,8 @@ def _pallas_scores(columns, config: GaitConfig, block: int, num_warps: int, inte
     return call(*columns)
 
 
-def _assemble(flat, config: GaitConfig):
+def _assemble(flat, treedef, shapes):
     """Flat (n,) score columns -> an `Evaluation` with a leading n axis."""
-    treedef, shapes = _score_structure(config)
     leaves, i = [], 0
     for s in shapes:
         size = math.prod(s)
@@ -125,8 +114,10 @@ def _fused(params: GaitParams, config, block, num_warps, interpret):
     pad = (-n) % block
     # Whole blocks: the last gait repeated (a valid gait, so the padding stays finite).
     cols = [jnp.pad(jnp.asarray(v, jnp.float32), (0, pad), mode="edge") for v in params]
-    flat = _pallas_scores(cols, config, block, num_warps, interpret)
-    return _assemble([c[:n] for c in flat], config)
+    closed, treedef, shapes = _traced(config)
+    n_out = sum(math.prod(s) for s in shapes)
+    flat = _pallas_scores(cols, closed, n_out, block, num_warps, interpret)
+    return _assemble([c[:n] for c in flat], treedef, shapes)
 
 
 @_fused.defjvp

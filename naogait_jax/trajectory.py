@@ -221,16 +221,22 @@ def sample_time(tl: Timeline, k: Array, config: GaitConfig) -> Array:
     return jnp.where(k < S0, t_start, jnp.where(k < S0 + n * sps, t_step, t_stop))
 
 
+def _steady_samples(config: GaitConfig) -> tuple[int, int]:
+    """The steady samples (steps 2..n) as a range [first, end) of sample indices."""
+    first = config.start_samples + config.samples_per_step
+    return first, config.start_samples + config.n_steps * config.samples_per_step
+
+
 def is_steady(k: Array, config: GaitConfig) -> Array:
     """bool: sample k (int) lies in the steady steps (`steady_mask(config)[k]`)."""
-    a = config.start_samples + config.samples_per_step
+    first, end = _steady_samples(config)
     k = jnp.asarray(k)
-    return (k >= a) & (k < config.start_samples + config.n_steps * config.samples_per_step)
+    return (k >= first) & (k < end)
 
 
 def steady_mask(config: GaitConfig) -> np.ndarray:
     """(K,) static bool mask of the steady samples (steps 2..n)."""
     m = np.zeros(config.n_samples, bool)
-    a = config.start_samples + config.samples_per_step
-    m[a : config.start_samples + config.n_steps * config.samples_per_step] = True
+    first, end = _steady_samples(config)
+    m[first:end] = True
     return m
