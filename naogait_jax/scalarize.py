@@ -231,25 +231,68 @@ def _iota(eqn):
         return [_const_elements(eqn.primitive.bind(**eqn.params))]
 
 
+def _scan_counts(eqn) -> tuple[int, int]:
+    """A scan's (constants, carry) operand counts.
+
+    Taken from its parameters where jax names them (`num_consts`, `num_carry`); otherwise
+    (versions that name them differently) from the types alone: the carry goes in and comes
+    out of the body with one type, and the per-step inputs and outputs are the body's with a
+    leading axis of the scan's length. Types that fit more than one split are refused.
+    """
+    p = eqn.params
+    if "num_consts" in p and "num_carry" in p:
+        return p["num_consts"], p["num_carry"]
+    body, length = p["jaxpr"].jaxpr, p["length"]
+    b_in = [v.aval for v in body.invars]
+    b_out = [v.aval for v in body.outvars]
+    e_in = [v.aval for v in eqn.invars]
+    e_out = [v.aval for v in eqn.outvars]
+
+    def same(a, b):
+        return a.shape == b.shape and a.dtype == b.dtype
+
+    def stacked(a, b):  # a is b with a leading axis of the scan's length
+        return a.shape == (length, *b.shape) and a.dtype == b.dtype
+
+    fits = []
+    if len(b_in) == len(e_in) and len(b_out) == len(e_out):
+        for n_carry in range(len(b_out) + 1):
+            for n_consts in range(len(b_in) - n_carry + 1):
+                k = n_consts + n_carry
+                if (
+                    all(map(same, e_in[:k], b_in[:k]))
+                    and all(map(same, b_out[:n_carry], b_in[n_consts:k]))
+                    and all(map(same, e_out[:n_carry], b_out[:n_carry]))
+                    and all(map(stacked, e_in[k:], b_in[k:]))
+                    and all(map(stacked, e_out[n_carry:], b_out[n_carry:]))
+                ):
+                    fits.append((n_consts, n_carry))
+    if len(fits) != 1:
+        raise NotImplementedError(
+            f"run_lanes: this jax's scan parameters ({sorted(p)}) do not say its operands' split"
+        )
+    return fits[0]
+
+
 def _scan(lanes, eqn, ins):
     p = eqn.params
     body, length = p["jaxpr"], p["length"]
-    n_consts, n_carry = p["num_consts"], p["num_carry"]
+    n_consts, n_carry = _scan_counts(eqn)
     consts, carry, xs = (
         ins[:n_consts],
         ins[n_consts : n_consts + n_carry],
         ins[n_consts + n_carry :],
     )
-    if p["reverse"] and length > UNROLL_MAX:
+    if p.get("reverse", False) and length > UNROLL_MAX:
         raise NotImplementedError("run_lanes: a long reversed scan")
     if length <= UNROLL_MAX:
         ys_steps = []
-        order = range(length - 1, -1, -1) if p["reverse"] else range(length)
+        order = range(length - 1, -1, -1) if p.get("reverse", False) else range(length)
         for i in order:
             outs = _run(lanes, body.jaxpr, body.consts, [*consts, *carry, *(x[i] for x in xs)])
             carry, ys = outs[:n_carry], outs[n_carry:]
             ys_steps.append(ys)
-        if p["reverse"]:
+        if p.get("reverse", False):
             ys_steps.reverse()
         n_ys = len(eqn.outvars) - n_carry
         ys = [np.stack([step[k] for step in ys_steps]) for k in range(n_ys)]

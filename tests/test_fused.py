@@ -84,6 +84,30 @@ def test_loops_calls_and_forward_derivatives():
     _check(fn, *_cols(2), rtol=2e-6)
 
 
+def _scans(jaxpr):
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "scan":
+            yield eqn
+        for v in eqn.params.values():
+            inner = getattr(v, "jaxpr", None)  # a closed jaxpr's
+            if hasattr(inner, "eqns"):
+                yield from _scans(inner)
+
+
+def test_scan_split_from_types_alone_equals_the_named_one():
+    # jax versions that do not name a scan's constants and carry counts in its parameters
+    # get them from the operands' types: on every scan of the kernel's pipeline the two agree.
+    closed, _, _ = fused._traced(TINY)
+    scans = list(_scans(closed.jaxpr))
+    assert len(scans) >= 2  # the sample loop and the joint chain
+    for eqn in scans:
+        named = (eqn.params["num_consts"], eqn.params["num_carry"])
+        bare = eqn.replace(
+            params={k: v for k, v in eqn.params.items() if k not in ("num_consts", "num_carry")}
+        )
+        assert scalarize._scan_counts(bare) == named
+
+
 def test_only_scalar_inputs_are_accepted():
     with pytest.raises(ValueError, match="scalars"):
         scalarize.run_lanes(lambda v: v * 2.0, [jnp.zeros(3)], [jnp.zeros(WIDTH)], WIDTH)
