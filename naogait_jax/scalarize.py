@@ -45,8 +45,10 @@ _MOVES = {
     "reshape",
     "rev",
     "slice",
+    "split",
     "squeeze",
     "stack",
+    "unstack",
     "transpose",
     "gather",
     "dynamic_slice",
@@ -145,11 +147,15 @@ def _move(eqn, ins):
             pool.extend(a.flat)
             offset += a.size
     with jax.ensure_compile_time_eval():
-        pos = np.asarray(eqn.primitive.bind(*args, **eqn.params))
-    out = np.empty(pos.shape, object)
-    for idx in np.ndindex(pos.shape):
-        out[idx] = pool[int(pos[idx])]
-    return [out]
+        moved = eqn.primitive.bind(*args, **eqn.params)
+    outs = []
+    for pos in moved if eqn.primitive.multiple_results else [moved]:  # split, unstack: several
+        pos = np.asarray(pos)
+        out = np.empty(pos.shape, object)
+        for idx in np.ndindex(pos.shape):
+            out[idx] = pool[int(pos[idx])]
+        outs.append(out)
+    return outs
 
 
 def _dynamic_slice(lanes, eqn, ins):

@@ -50,7 +50,8 @@ def test_moves_and_constant_index_lookups():
         m = jnp.concatenate([v[None], (v * 2.0)[None]]).T  # (3, 2) by transpose
         w = jnp.asarray([1.0, 2.0, 3.0], a.dtype).at[1].set(b)  # a constant-index scatter
         g = v[np.array([2, 0, 2])]  # a constant-index gather
-        return m.reshape(-1)[1:5], jnp.broadcast_to(a, (2, 2)), w, g, jnp.flip(v)
+        parts = jnp.split(m, [1], axis=0)  # several outputs
+        return m.reshape(-1)[1:5], jnp.broadcast_to(a, (2, 2)), w, g, jnp.flip(v), *parts
 
     _check(fn, *_cols(0))
 
@@ -100,6 +101,8 @@ def test_scan_split_from_types_alone_equals_the_named_one():
     closed, _, _ = fused._traced(TINY)
     scans = list(_scans(closed.jaxpr))
     assert len(scans) >= 2  # the sample loop and the joint chain
+    if "num_consts" not in scans[0].params:
+        pytest.skip("this jax's scan parameters do not name the split")
     for eqn in scans:
         named = (eqn.params["num_consts"], eqn.params["num_carry"])
         bare = eqn.replace(
