@@ -243,7 +243,8 @@ def _scan_counts(eqn) -> tuple[int, int]:
     Taken from its parameters where jax names them (`num_consts`, `num_carry`); otherwise
     (versions that name them differently) from the types alone: the carry goes in and comes
     out of the body with one type, and the per-step inputs and outputs are the body's with a
-    leading axis of the scan's length. Types that fit more than one split are refused.
+    leading axis of the scan's length. An operand has one of those two types, never both (their
+    ranks differ), so at most one split fits.
     """
     p = eqn.params
     if "num_consts" in p and "num_carry" in p:
@@ -273,7 +274,7 @@ def _scan_counts(eqn) -> tuple[int, int]:
                     and all(map(stacked, e_out[n_carry:], b_out[n_carry:]))
                 ):
                     fits.append((n_consts, n_carry))
-    if len(fits) != 1:
+    if not fits:
         raise NotImplementedError(
             f"run_lanes: this jax's scan parameters ({sorted(p)}) do not say its operands' split"
         )
