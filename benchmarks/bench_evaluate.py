@@ -138,7 +138,8 @@ def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
     (False, {}, True, None) is XLA's defaults; vecmath False traces with jnp's sin, cos, atan2
     and acos instead of `naogait_jax.vecmath`'s; kernel False traces XLA's program instead of
     the GPU's fused kernel, (block, warps) the kernel so shaped, None the library's choice.
-    Returns name -> speed-up and how far its scores differ.
+    Returns name -> speed-up and how far its scores differ, or {"error": ...} for a variant
+    that did not build.
     """
 
     def build(item):
@@ -149,18 +150,29 @@ def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
         with _traced_with(vecmath_on=item[2], kernel=item[3]):
             return build(item)
 
+    def tried(make, name, item):
+        # A variant that does not build (a kernel this jax cannot trace, an option this XLA
+        # lacks) is recorded with its error; the others are still timed.
+        try:
+            return make(item)
+        except Exception as e:
+            print(f"              {name}: not built: {type(e).__name__}: {e}", flush=True)
+            return None, f"{type(e).__name__}: {e}"
+
     apart = lambda v: not v[2] or v[3] is not None
-    built = {k: build_traced_apart(v) for k, v in variants.items() if apart(v)}
+    built = {k: tried(build_traced_apart, k, v) for k, v in variants.items() if apart(v)}
     same_trace = {k: v for k, v in variants.items() if not apart(v)}
     with ThreadPoolExecutor(max_workers=max(threads, 1)) as ex:
-        built.update(zip(same_trace, ex.map(build, same_trace.values()), strict=True))
-    built = {k: built[k] for k in variants}
+        made = ex.map(lambda kv: tried(build, *kv), same_trace.items())
+        built.update(zip(same_trace, made, strict=True))
+    failed = {k: {"error": err} for k, (c, err) in built.items() if c is None}
+    built = {k: built[k] for k in variants if k not in failed}
     progs = {"library": compiled, **{k: c for k, (c, _) in built.items()}}
     outs = {k: [np.asarray(a) for a in jax.block_until_ready(c(x))] for k, c in progs.items()}
     rate = _rates_in_turn({k: lambda c=c: c(x) for k, c in progs.items()}, x.shape[0], repeat)
     a, va = outs["library"]
-    result = {}
-    for k in variants:
+    result = dict(failed)
+    for k in built:
         b, vb = outs[k]
         rel = np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-6), axis=1)
         feasible = (va == 0) & (vb == 0)
@@ -399,10 +411,10 @@ def main(argv=None) -> int:
         if variants:
             versus = _versus(compiled, x, args.repeat, variants, args.threads)
             if args.xla_defaults:
-                d = versus.pop("defaults")
-                d["defaults_gaits_per_s"] = d.pop("variant_gaits_per_s")
-                d["speedup"] = d.pop("library_over_variant")
-                row["xla_defaults"] = d
+                d = row["xla_defaults"] = versus.pop("defaults")
+                if "error" not in d:
+                    d["defaults_gaits_per_s"] = d.pop("variant_gaits_per_s")
+                    d["speedup"] = d.pop("library_over_variant")
             if versus:
                 row["options"] = versus
         rows.append(row)
@@ -413,6 +425,8 @@ def main(argv=None) -> int:
             flush=True,
         )
         for k, d in row.get("options", {}).items():
+            if "error" in d:
+                continue  # said when it failed
             print(
                 f"              {k}: {d['variant_gaits_per_s']:10.1f} gaits/s against"
                 f" {d['library_gaits_per_s']:10.1f} (interleaved;"
@@ -420,7 +434,7 @@ def main(argv=None) -> int:
                 f" objectives differ by {d['max_rel_diff_objectives']:.1e} relative)",
                 flush=True,
             )
-        if args.xla_defaults:
+        if args.xla_defaults and "error" not in row["xla_defaults"]:
             d = row["xla_defaults"]
             print(
                 f"              library's options {d['library_gaits_per_s']:10.1f}, XLA's defaults"
