@@ -64,6 +64,17 @@ _REDUCERS = {
     "reduce_and": lax.and_p,
 }
 _ALIASES = {"add_any": lax.add_p}
+# Primitives that act element by element. Named, not inferred from shapes: sort, cumprod or a
+# square dot_general keep their operand's shape too, and run element by element they would
+# give silently wrong lanes.
+_ELEMENTWISE = frozenset(
+    """abs acos acosh add add_any and asin asinh atan atan2 atanh bitcast_convert_type cbrt
+    ceil clamp clz convert_element_type copysign cos cosh digamma div eq erf erf_inv erfc exp
+    exp2 expm1 floor ge gt integer_pow is_finite le lgamma log log1p logistic lt max min mul
+    ne neg nextafter not or population_count pow reduce_precision rem round rsqrt select_n
+    shift_left shift_right_arithmetic shift_right_logical sign sin sinh sqrt square sub tan
+    tanh xor""".split()
+)
 
 
 class _Lane:
@@ -232,7 +243,7 @@ def _elementwise_add(lanes, a, b, dtype):
     return out
 
 
-def _iota(eqn):
+def _iota(_lanes, eqn, _ins):
     with jax.ensure_compile_time_eval():
         return [_const_elements(eqn.primitive.bind(**eqn.params))]
 
@@ -360,6 +371,53 @@ def _needed(jaxpr) -> list[bool]:
     return keep
 
 
+def _moved(lanes, eqn, ins):
+    outs = _move(eqn, ins)
+    if outs is None and eqn.primitive.name == "dynamic_slice":
+        outs = _dynamic_slice(lanes, eqn, ins)
+    elif outs is None:
+        raise NotImplementedError(f"run_lanes: {eqn.primitive.name} at a traced index")
+    return outs
+
+
+_NAMED_RULES = {"cumsum": _cumulative, "iota": _iota, "scan": _scan}
+
+
+def _rule(eqn) -> Callable | None:
+    """The rule that runs an equation on lanes, rule(lanes, eqn, ins) -> outs; None if none."""
+    name = eqn.primitive.name
+    if name in _MOVES:
+        return _moved
+    if name in _REDUCERS:
+        return _reduce
+    if name in _CALLS:
+        return _call
+    rule = _NAMED_RULES.get(name)
+    if rule is None and name in _ELEMENTWISE and len(eqn.outvars) == 1 and _broadcasts(eqn):
+        return _elementwise
+    return rule
+
+
+def missing_rules(closed) -> dict[str, int]:
+    """Primitives of a ClosedJaxpr (its inner jaxprs too) that `run_lanes` has no rule for:
+    name -> how many equations. Empty means every equation has one (a rule can still refuse
+    its operands: a traced index where a move needs constants, a long scan with per-step
+    inputs)."""
+    missing: dict[str, int] = {}
+
+    def walk(jaxpr):
+        for eqn in jaxpr.eqns:
+            if _rule(eqn) is None:
+                missing[eqn.primitive.name] = missing.get(eqn.primitive.name, 0) + 1
+            for v in eqn.params.values():
+                inner = getattr(v, "jaxpr", None)  # a closed jaxpr's
+                if hasattr(inner, "eqns"):
+                    walk(inner)
+
+    walk(closed.jaxpr)
+    return missing
+
+
 def _run(lanes, jaxpr, consts, args) -> list:
     env = {}
 
@@ -375,29 +433,10 @@ def _run(lanes, jaxpr, consts, args) -> list:
     for eqn, keep in zip(jaxpr.eqns, _needed(jaxpr), strict=True):
         if not keep:
             continue
-        ins = [read(v) for v in eqn.invars]
-        name = eqn.primitive.name
-        outs = None
-        if name in _MOVES:
-            outs = _move(eqn, ins)
-            if outs is None and name == "dynamic_slice":
-                outs = _dynamic_slice(lanes, eqn, ins)
-            elif outs is None:
-                raise NotImplementedError(f"run_lanes: {name} at a traced index")
-        elif name in _REDUCERS:
-            outs = _reduce(lanes, eqn, ins)
-        elif name == "cumsum":
-            outs = _cumulative(lanes, eqn, ins)
-        elif name == "iota":
-            outs = _iota(eqn)
-        elif name == "scan":
-            outs = _scan(lanes, eqn, ins)
-        elif name in _CALLS:
-            outs = _call(lanes, eqn, ins)
-        elif len(eqn.outvars) == 1 and _broadcasts(eqn):
-            outs = _elementwise(lanes, eqn, ins)
-        else:
-            raise NotImplementedError(f"run_lanes: primitive {name}")
+        rule = _rule(eqn)
+        if rule is None:
+            raise NotImplementedError(f"run_lanes: primitive {eqn.primitive.name}")
+        outs = rule(lanes, eqn, [read(v) for v in eqn.invars])
         for v, o in zip(eqn.outvars, outs, strict=True):
             env[v] = o
     return [read(v) for v in jaxpr.outvars]

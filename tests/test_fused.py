@@ -111,6 +111,17 @@ def test_scan_split_from_types_alone_equals_the_named_one():
         assert scalarize._scan_counts(bare) == named
 
 
+def test_every_primitive_of_the_kernels_pipeline_has_a_rule():
+    # The whole list at once (a new jax's primitives, say), before any kernel is built.
+    closed, _, _ = fused._traced(TINY)
+    assert scalarize.missing_rules(closed) == {}
+    # Shape-keeping primitives that are not elementwise are refused, not run element by element.
+    odd = jax.make_jaxpr(lambda v, m: (jnp.sort(v), m @ m))(jnp.zeros(3), jnp.zeros((2, 2)))
+    assert scalarize.missing_rules(odd) == {"sort": 1, "dot_general": 1}
+    with pytest.raises(NotImplementedError, match="sort"):
+        _lanes(lambda a, b: jnp.sort(jnp.stack([a, b])), *_cols(3))
+
+
 def test_only_scalar_inputs_are_accepted():
     with pytest.raises(ValueError, match="scalars"):
         scalarize.run_lanes(lambda v: v * 2.0, [jnp.zeros(3)], [jnp.zeros(WIDTH)], WIDTH)
