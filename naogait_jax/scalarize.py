@@ -183,6 +183,7 @@ def _dynamic_slice(lanes, eqn, ins):
             continue
         s = lax.clamp(jnp.asarray(0, idx_dtype), s.v, jnp.asarray(hi, idx_dtype))
         choices.append([(k, s == k) for k in range(hi + 1)])
+    dtype = eqn.outvars[0].aval.dtype
     out = None
     for combo in itertools.product(*choices):
         window = operand[tuple(slice(k, k + n) for (k, _), n in zip(combo, sizes, strict=True))]
@@ -197,7 +198,6 @@ def _dynamic_slice(lanes, eqn, ins):
             a, b = window[idx], out[idx]
             if a is b:
                 continue
-            dtype = eqn.outvars[0].aval.dtype
             out[idx] = _Lane(lax.select(cond, lanes.lift(a, dtype), lanes.lift(b, dtype)))
     return [out]
 
@@ -255,7 +255,7 @@ def _scan_counts(eqn) -> tuple[int, int]:
     (versions that name them differently) from the types alone: the carry goes in and comes
     out of the body with one type, and the per-step inputs and outputs are the body's with a
     leading axis of the scan's length. An operand has one of those two types, never both (their
-    ranks differ), so at most one split fits.
+    ranks differ), so the split is where the operands stop keeping the body's types.
     """
     p = eqn.params
     if "num_consts" in p and "num_carry" in p:
@@ -272,24 +272,25 @@ def _scan_counts(eqn) -> tuple[int, int]:
     def stacked(a, b):  # a is b with a leading axis of the scan's length
         return a.shape == (length, *b.shape) and a.dtype == b.dtype
 
-    fits = []
-    if len(b_in) == len(e_in) and len(b_out) == len(e_out):
-        for n_carry in range(len(b_out) + 1):
-            for n_consts in range(len(b_in) - n_carry + 1):
-                k = n_consts + n_carry
-                if (
-                    all(map(same, e_in[:k], b_in[:k]))
-                    and all(map(same, b_out[:n_carry], b_in[n_consts:k]))
-                    and all(map(same, e_out[:n_carry], b_out[:n_carry]))
-                    and all(map(stacked, e_in[k:], b_in[k:]))
-                    and all(map(stacked, e_out[n_carry:], b_out[n_carry:]))
-                ):
-                    fits.append((n_consts, n_carry))
-    if not fits:
+    def n_same(es, bs):  # how many leading operands keep the body's type
+        return next(
+            (i for i, (e, b) in enumerate(zip(es, bs, strict=True)) if not same(e, b)), len(es)
+        )
+
+    fits = len(b_in) == len(e_in) and len(b_out) == len(e_out)
+    k, n_carry = (n_same(e_in, b_in), n_same(e_out, b_out)) if fits else (0, 0)
+    n_consts = k - n_carry  # k: constants and carry
+    if not (
+        fits
+        and n_consts >= 0
+        and all(map(same, b_out[:n_carry], b_in[n_consts:k]))
+        and all(map(stacked, e_in[k:], b_in[k:]))
+        and all(map(stacked, e_out[n_carry:], b_out[n_carry:]))
+    ):
         raise NotImplementedError(
             f"run_lanes: this jax's scan parameters ({sorted(p)}) do not say its operands' split"
         )
-    return fits[0]
+    return n_consts, n_carry
 
 
 def _scan(lanes, eqn, ins):
