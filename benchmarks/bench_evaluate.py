@@ -254,8 +254,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--versus-xla-program",
         action="store_true",
-        help="on a GPU with NAOGAIT_FUSED=1, also time each batch as XLA's program instead of"
-        " the fused kernel (naogait_jax.fused), calls interleaved",
+        help="on a GPU where the fused kernel is on (the default; naogait_jax.fused), also"
+        " time each batch as XLA's program instead, calls interleaved",
     )
     ap.add_argument(
         "--try-kernel",

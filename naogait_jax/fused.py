@@ -7,8 +7,8 @@ sample needs, and the scores' running sums and maxima, in registers. The kernel'
 `objectives.evaluate_one_by_samples`, the same functions as `evaluate`'s, turned into
 operations on lanes by `naogait_jax.scalarize`.
 
-`evaluate_fused(params, config)` is `evaluate`'s batch on a GPU in float32 where it is switched
-on (NAOGAIT_FUSED=1; `objectives._evaluate_local` then picks it). Its derivatives
+`evaluate_fused(params, config)` is `evaluate`'s batch on an NVIDIA GPU in float32: `evaluate`
+picks it there unless NAOGAIT_FUSED=0 (`objectives._evaluate_local`). Its derivatives
 are those of `evaluate`'s XLA program (a custom JVP rule), so `jax.grad` and `jax.jvp` through
 it work as before. `interpret=True` runs the kernel's body on any backend, the whole batch as
 one block without Pallas (for tests: op by op under `jax.disable_jit`, it needs no compile).
@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -146,12 +147,39 @@ def evaluate_fused(
     return _fused(params, config, block, num_warps, interpret)
 
 
-# Whether `evaluate` takes the kernel where it can: NAOGAIT_FUSED=1 in the environment turns it
-# on (read at trace time; benchmarks switch it to time both, clearing JAX's caches). Off by
-# default until its speed on a GPU has been measured (BENCHMARKS.md).
-_ENABLED = os.environ.get("NAOGAIT_FUSED", "0") == "1"
+# Whether `evaluate` takes the kernel where it can: on by default; NAOGAIT_FUSED=0 in the
+# environment turns it off (read at trace time; benchmarks switch it to time both, clearing
+# JAX's caches). On one H100 it scores 65,536 gaits 12 times faster than XLA's program
+# (BENCHMARKS.md).
+_ENABLED = os.environ.get("NAOGAIT_FUSED", "1") != "0"
 
 
-def available(dtype) -> bool:
-    """Whether `evaluate` takes the fused kernel: on a GPU, for float32 gaits."""
-    return _ENABLED and jax.default_backend() == "gpu" and jnp.dtype(dtype) == jnp.float32
+def _on_cuda() -> bool:
+    # The kernel was built and measured with Triton on NVIDIA GPUs only; ROCm is also "gpu".
+    if jax.default_backend() != "gpu":
+        return False
+    return "rocm" not in str(getattr(jax.devices()[0].client, "platform_version", "")).lower()
+
+
+@functools.cache
+def _supported(config: GaitConfig) -> bool:
+    """Whether scalarize has a rule for every primitive of the kernel's pipeline under this jax
+    (jaxprs change between jax versions); if not, `evaluate` keeps XLA's program and says so."""
+    missing = scalarize.missing_rules(_traced(config)[0])
+    if missing:
+        warnings.warn(
+            "naogait_jax: the fused GPU kernel has no rule for "
+            f"{sorted(missing)} under jax {jax.__version__}; scoring with XLA's program instead"
+            " (set NAOGAIT_FUSED=0 to silence this)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return not missing
+
+
+def available(dtype, config: GaitConfig = DEFAULT_CONFIG) -> bool:
+    """Whether `evaluate` takes the fused kernel: on an NVIDIA GPU, for float32 gaits, where
+    the kernel can be built from this jax's jaxpr of the pipeline."""
+    if not (_ENABLED and jnp.dtype(dtype) == jnp.float32 and _on_cuda()):
+        return False
+    return _supported(config)

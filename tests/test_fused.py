@@ -179,3 +179,17 @@ def test_fused_kernel_rejects_a_block_not_a_power_of_two():
 def test_evaluate_uses_the_kernel_only_on_a_gpu():
     assert not fused.available(jnp.float32) or jax.default_backend() == "gpu"
     assert not fused.available(jnp.float64)
+
+
+def test_a_jax_whose_pipeline_lacks_a_rule_keeps_xlas_program(monkeypatch):
+    """Where scalarize lacks a rule under the installed jax, the kernel is not taken (with a
+    warning naming the primitives) instead of failing at the first evaluate."""
+    monkeypatch.setattr(scalarize, "missing_rules", lambda closed: {"new_primitive": 2})
+    fused._supported.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="new_primitive.*XLA's program"):
+            assert not fused._supported(TINY)
+    finally:
+        fused._supported.cache_clear()
+    monkeypatch.undo()
+    assert fused._supported(TINY)
