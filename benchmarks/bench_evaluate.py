@@ -67,22 +67,23 @@ def _traced_with(chain_unroll=None, vecmath_on=None, kernel=None):
     the kernel with that many gaits and warps a block."""
     from naogait_jax import kinematics
 
-    saved = kinematics._CHAIN_UNROLL, vecmath._ENABLED, fused._ENABLED, fused.BLOCK, fused.NUM_WARPS
+    saved = (kinematics._CHAIN_UNROLL, vecmath._ENABLED)
+    saved_kernel = fused._ENABLED, fused.BLOCK, fused.NUM_WARPS, fused.MIN_BATCH
     if chain_unroll is not None:
         kinematics._CHAIN_UNROLL = chain_unroll
     if vecmath_on is not None:
         vecmath._ENABLED = vecmath_on
     if kernel is False:
         fused._ENABLED = False
-    elif kernel is not None:
-        fused._ENABLED = True
+    elif kernel is not None:  # at every batch size, also below the library's MIN_BATCH
+        fused._ENABLED, fused.MIN_BATCH = True, 1
         fused.BLOCK, fused.NUM_WARPS = kernel
     jax.clear_caches()
     try:
         yield
     finally:
-        kinematics._CHAIN_UNROLL, vecmath._ENABLED = saved[:2]
-        fused._ENABLED, fused.BLOCK, fused.NUM_WARPS = saved[2:]
+        kinematics._CHAIN_UNROLL, vecmath._ENABLED = saved
+        fused._ENABLED, fused.BLOCK, fused.NUM_WARPS, fused.MIN_BATCH = saved_kernel
         jax.clear_caches()
 
 
@@ -254,8 +255,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--versus-xla-program",
         action="store_true",
-        help="on a GPU where the fused kernel is on (the default; naogait_jax.fused), also"
-        " time each batch as XLA's program instead, calls interleaved",
+        help="on a GPU where the fused kernel is on (the default from fused.MIN_BATCH gaits;"
+        " naogait_jax.fused), also time each batch as XLA's program instead, calls interleaved",
     )
     ap.add_argument(
         "--try-kernel",
@@ -359,8 +360,8 @@ def main(argv=None) -> int:
         "chain_unroll": kinematics._chain_unroll(),
         "vecmath_platforms": list(vecmath._PLATFORMS),
         "fused_kernel": (
-            {"block": fused.BLOCK, "num_warps": fused.NUM_WARPS}
-            if fused.available(jnp.float32)
+            {"block": fused.BLOCK, "num_warps": fused.NUM_WARPS, "min_batch": fused.MIN_BATCH}
+            if fused.available(jnp.float32, max(sizes, default=0))
             else None
         ),
         "work_per_gait": work,

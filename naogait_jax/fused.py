@@ -8,7 +8,8 @@ sample needs, and the scores' running sums and maxima, in registers. The kernel'
 operations on lanes by `naogait_jax.scalarize`.
 
 `evaluate_fused(params, config)` is `evaluate`'s batch on an NVIDIA GPU in float32: `evaluate`
-picks it there unless NAOGAIT_FUSED=0 (`objectives._evaluate_local`). Its derivatives
+picks it there for populations of MIN_BATCH gaits or more, unless NAOGAIT_FUSED=0
+(`objectives._evaluate_local`). Its derivatives
 are those of `evaluate`'s XLA program (a custom JVP rule), so `jax.grad` and `jax.jvp` through
 it work as before. `interpret=True` runs the kernel's body on any backend, the whole batch as
 one block without Pallas (for tests: op by op under `jax.disable_jit`, it needs no compile).
@@ -31,6 +32,11 @@ Array = jnp.ndarray
 
 BLOCK = 128  # gaits a kernel instance scores (one a lane)
 NUM_WARPS = 4  # 32 lanes a warp: one gait a thread
+# Smallest population `evaluate` scores with the kernel. Triton compiles it in about 50 s, XLA
+# its program in 5.5; from 16,384 gaits on (measured: ×5.7 XLA's program there, ×12.2 at
+# 65,536) the kernel repays that, and a small population (the main job's 100) runs in about
+# a millisecond either way.
+MIN_BATCH = 16384
 
 
 def _traced(config: GaitConfig):
@@ -177,9 +183,10 @@ def _supported(config: GaitConfig) -> bool:
     return not missing
 
 
-def available(dtype, config: GaitConfig = DEFAULT_CONFIG) -> bool:
-    """Whether `evaluate` takes the fused kernel: on an NVIDIA GPU, for float32 gaits, where
-    the kernel can be built from this jax's jaxpr of the pipeline."""
-    if not (_ENABLED and jnp.dtype(dtype) == jnp.float32 and _on_cuda()):
+def available(dtype, n: int, config: GaitConfig = DEFAULT_CONFIG) -> bool:
+    """Whether `evaluate` takes the fused kernel for n gaits of this dtype: on an NVIDIA GPU,
+    for float32 populations of at least MIN_BATCH gaits, where the kernel can be built from
+    this jax's jaxpr of the pipeline."""
+    if not (_ENABLED and n >= MIN_BATCH and jnp.dtype(dtype) == jnp.float32 and _on_cuda()):
         return False
     return _supported(config)

@@ -212,7 +212,7 @@ def _cpu_chunk(n: int) -> int | None:
 
 def _evaluate_local(params: GaitParams, config: GaitConfig) -> Evaluation:
     """Scores of the (n,) population held on one device (traced; no jit of its own)."""
-    if fused.available(params.T.dtype, config):
+    if fused.available(params.T.dtype, params.T.shape[0], config):
         return fused.evaluate_fused(params, config)
     one = lambda p: _evaluate_one_jit(p, config)
     chunk = _cpu_chunk(params.T.shape[0]) if jax.default_backend() == "cpu" else None
@@ -254,7 +254,7 @@ def evaluate(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Evaluat
 @xla_options.jit(static_argnames=("config",))
 def evaluate_array(x: Array, config: GaitConfig = DEFAULT_CONFIG) -> tuple[Array, Array]:
     """Optimiser-facing form: x (N, 6) in GaitParams field order -> (F (N, 3), violation (N,))."""
-    if fused.available(x.dtype, config):
+    if fused.available(x.dtype, x.shape[0], config):
         ev = fused.evaluate_fused(GaitParams.from_array(x), config)
     else:
         ev = jax.vmap(lambda row: _evaluate_one_jit(GaitParams.from_array(row), config))(x)

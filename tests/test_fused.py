@@ -176,9 +176,11 @@ def test_fused_kernel_rejects_a_block_not_a_power_of_two():
         fused.evaluate_fused(_population(4, 2), TINY, block=12)
 
 
-def test_evaluate_uses_the_kernel_only_on_a_gpu():
-    assert not fused.available(jnp.float32) or jax.default_backend() == "gpu"
-    assert not fused.available(jnp.float64)
+def test_evaluate_uses_the_kernel_only_on_a_gpu_for_large_float32_populations():
+    big = fused.MIN_BATCH
+    assert not fused.available(jnp.float32, big) or jax.default_backend() == "gpu"
+    assert not fused.available(jnp.float64, big)
+    assert not fused.available(jnp.float32, big - 1)
 
 
 def test_a_jax_whose_pipeline_lacks_a_rule_keeps_xlas_program(monkeypatch):
