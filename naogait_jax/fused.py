@@ -33,9 +33,9 @@ Array = jnp.ndarray
 BLOCK = 128  # gaits a kernel instance scores (one a lane)
 NUM_WARPS = 4  # 32 lanes a warp: one gait a thread
 # Smallest population `evaluate` scores with the kernel. Triton compiles it in about 50 s, XLA
-# its program in 5.5; from 16,384 gaits on (measured: ×5.7 XLA's program there, ×12.2 at
-# 65,536) the kernel repays that, and a small population (the main job's 100) runs in about
-# a millisecond either way.
+# its program in 5.5. From 16,384 gaits on the kernel runs ×5.7 XLA's program (×12.2 at
+# 65,536, H100), so the compile is repaid within a long run or a persistent cache; below it
+# gains at most ×2.3 (8,192) of a call that takes milliseconds.
 MIN_BATCH = 16384
 
 
