@@ -19,7 +19,8 @@ it against `naogait_jax.evaluate`).
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Sequence
+from collections import Counter
+from collections.abc import Callable, Iterator, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -302,16 +303,17 @@ def _scan(lanes, eqn, ins):
         ins[n_consts : n_consts + n_carry],
         ins[n_consts + n_carry :],
     )
-    if p.get("reverse", False) and length > UNROLL_MAX:
+    reverse = p.get("reverse", False)
+    if reverse and length > UNROLL_MAX:
         raise NotImplementedError("run_lanes: a long reversed scan")
     if length <= UNROLL_MAX:
         ys_steps = []
-        order = range(length - 1, -1, -1) if p.get("reverse", False) else range(length)
+        order = range(length - 1, -1, -1) if reverse else range(length)
         for i in order:
             outs = _run(lanes, body.jaxpr, body.consts, [*consts, *carry, *(x[i] for x in xs)])
             carry, ys = outs[:n_carry], outs[n_carry:]
             ys_steps.append(ys)
-        if p.get("reverse", False):
+        if reverse:
             ys_steps.reverse()
         n_ys = len(eqn.outvars) - n_carry
         ys = [np.stack([step[k] for step in ys_steps]) for k in range(n_ys)]
@@ -399,24 +401,22 @@ def _rule(eqn) -> Callable | None:
     return rule
 
 
+def _equations(jaxpr) -> Iterator:
+    """Every equation of a Jaxpr, those of its inner jaxprs (loop bodies, calls) too."""
+    for eqn in jaxpr.eqns:
+        yield eqn
+        for v in eqn.params.values():
+            inner = getattr(v, "jaxpr", None)  # a closed jaxpr's
+            if hasattr(inner, "eqns"):
+                yield from _equations(inner)
+
+
 def missing_rules(closed) -> dict[str, int]:
     """Primitives of a ClosedJaxpr (its inner jaxprs too) that `run_lanes` has no rule for:
     name -> how many equations. Empty means every equation has one (a rule can still refuse
     its operands: a traced index where a move needs constants, a long scan with per-step
     inputs)."""
-    missing: dict[str, int] = {}
-
-    def walk(jaxpr):
-        for eqn in jaxpr.eqns:
-            if _rule(eqn) is None:
-                missing[eqn.primitive.name] = missing.get(eqn.primitive.name, 0) + 1
-            for v in eqn.params.values():
-                inner = getattr(v, "jaxpr", None)  # a closed jaxpr's
-                if hasattr(inner, "eqns"):
-                    walk(inner)
-
-    walk(closed.jaxpr)
-    return missing
+    return dict(Counter(e.primitive.name for e in _equations(closed.jaxpr) if _rule(e) is None))
 
 
 def _run(lanes, jaxpr, consts, args) -> list:

@@ -85,21 +85,11 @@ def test_loops_calls_and_forward_derivatives():
     _check(fn, *_cols(2), rtol=2e-6)
 
 
-def _scans(jaxpr):
-    for eqn in jaxpr.eqns:
-        if eqn.primitive.name == "scan":
-            yield eqn
-        for v in eqn.params.values():
-            inner = getattr(v, "jaxpr", None)  # a closed jaxpr's
-            if hasattr(inner, "eqns"):
-                yield from _scans(inner)
-
-
 def test_scan_split_from_types_alone_equals_the_named_one():
     # jax versions that do not name a scan's constants and carry counts in its parameters
     # get them from the operands' types: on every scan of the kernel's pipeline the two agree.
     closed, _, _ = fused._traced(TINY)
-    scans = list(_scans(closed.jaxpr))
+    scans = [e for e in scalarize._equations(closed.jaxpr) if e.primitive.name == "scan"]
     assert len(scans) >= 2  # the sample loop and the joint chain
     if "num_consts" not in scans[0].params:
         pytest.skip("this jax's scan parameters do not name the split")
