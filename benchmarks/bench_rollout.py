@@ -7,12 +7,13 @@ as in a walk. `--nstep` physics steps per rollout (default 500 = 1 s at 2 ms).
 
 - native: `mujoco.rollout.Rollout(nthread=--threads)` (C, float64); the call is timed;
 - mjx: `jit(vmap(scan(mjx.step)))` compiled ahead of time (compile time reported apart), run on
-  JAX's default device (on a GPU machine also on the CPU with --mjx-cpu).
+  JAX's default device (on a GPU machine also on the CPU with --mjx-cpu); `--impl jax warp`
+  times MJX's own JAX implementation and its MuJoCo Warp one (needs warp-lang) side by side.
 
 steps/s = batch x nstep / median wall time. Run:
   python benchmarks/bench_rollout.py [--max-batch 64] [--nstep 500] [--threads 2]
       [--iterations N --ls-iterations M --tolerance TOL]   (solver settings other than the
-      model file's)
+      model file's) [--impl jax warp]
 Writes benchmarks/results/<--name, default rollout_<platform>>.json.
 """
 
@@ -71,15 +72,18 @@ def bench_native(m, batch: int, nstep: int, threads: int, repeat: int) -> dict:
     return {"batch": batch, "steps_per_s": batch * nstep / t.median_s, **t.as_dict()}
 
 
-def bench_mjx(m, batch: int, nstep: int, repeat: int, device) -> dict:
+def bench_mjx(m, batch: int, nstep: int, repeat: int, device, impl: str = "jax") -> dict:
     from mujoco import mjx
+
+    from naogait_jax.sim import warp_data
 
     qpos0, ctrl = workload(m, batch, nstep)
     with jax.default_device(device):
-        mx = mjx.put_model(m)
+        mx = mjx.put_model(m, impl=impl)
 
         def one(u):
-            d = mjx.make_data(mx).replace(qpos=jnp.asarray(qpos0, jnp.float32))
+            d = warp_data(m, batch) if impl == "warp" else mjx.make_data(mx)
+            d = d.replace(qpos=jnp.asarray(qpos0, jnp.float32))
 
             def step(d, uu):
                 return mjx.step(mx, d.replace(ctrl=uu)), None
@@ -96,6 +100,7 @@ def bench_mjx(m, batch: int, nstep: int, repeat: int, device) -> dict:
         t = measure(lambda i: compiled(u), warmup=0, repeat=rep)
     return {
         "batch": batch,
+        "impl": impl,
         "steps_per_s": batch * nstep / t.median_s,
         "compile_s": compile_s,
         "device": str(device.device_kind),
@@ -103,9 +108,10 @@ def bench_mjx(m, batch: int, nstep: int, repeat: int, device) -> dict:
     }
 
 
-def bench_simulate(n: int, on_gpu: bool) -> list[dict]:
-    """Wall time of sim.simulate() for n random in-bounds gaits (10 steady steps) with MJX on a GPU,
-    native on a CPU: the first call (plan and MJX compilation included) and a second, warm one."""
+def bench_simulate(n: int, on_gpu: bool, impls: list[str]) -> list[dict]:
+    """Wall time of sim.simulate() for n random in-bounds gaits (10 steady steps) with MJX on a GPU
+    (each of `impls`: "jax" is backend "mjx", "warp" backend "warp"), native on a CPU: the first
+    call (plan and MJX compilation included) and a second, warm one."""
     from naogait_jax.params import PARAM_BOUNDS, GaitParams
     from naogait_jax.sim import simulate
 
@@ -113,7 +119,8 @@ def bench_simulate(n: int, on_gpu: bool) -> list[dict]:
     x = lo + (hi - lo) * np.random.default_rng(0).random((n, 6))
     p = GaitParams(*x.T)
     out = []
-    for backend in ("mjx",) if on_gpu else ("native",):
+    backends = [{"jax": "mjx"}.get(i, i) for i in impls] if on_gpu else ["native"]
+    for backend in backends:
         times = []
         for _ in range(2):
             t0 = time.perf_counter()
@@ -158,9 +165,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--iterations", type=int, default=None, help="Newton iterations (model's: 8)")
     ap.add_argument("--ls-iterations", type=int, default=None, help="line search (model's: 4)")
     ap.add_argument("--tolerance", type=float, default=None, help="solver tolerance")
+    ap.add_argument(
+        "--impl",
+        nargs="+",
+        choices=("jax", "warp"),
+        default=["jax"],
+        help="MJX's implementations to time (warp: MuJoCo Warp, needs warp-lang)",
+    )
     ap.add_argument("--name", default=None)
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
     args = ap.parse_args(argv)
+    if "warp" in args.impl:
+        from naogait_jax.sim import warp_available
+
+        if not warp_available():
+            ap.error("--impl warp needs warp-lang (pip install warp-lang)")
     name = args.name or f"rollout_{jax.default_backend()}"
     out_dir = Path(args.out_dir) if args.out_dir else None
 
@@ -191,15 +210,16 @@ def main(argv: list[str] | None = None) -> int:
             runs = [("mjx_cpu", jax.devices("cpu")[0], args.max_batch_mjx_cpu)]
         for key, dev, top in runs:
             for b in sizes(top):
-                r = bench_mjx(m, b, args.nstep, args.repeat, dev)
-                record[key].append(r)
-                print(
-                    f"{key:8s} {dev.platform:4s}  batch {b:5d}: {r['steps_per_s']:12,.0f} steps/s"
-                    f"  (compile {r['compile_s']:.1f} s)"
-                )
-                write_record(name, record, out_dir)
+                for impl in args.impl:
+                    r = bench_mjx(m, b, args.nstep, args.repeat, dev, impl)
+                    record[key].append(r)
+                    print(
+                        f"{key:8s} {impl:4s} {dev.platform:4s}  batch {b:5d}: "
+                        f"{r['steps_per_s']:12,.0f} steps/s  (compile {r['compile_s']:.1f} s)"
+                    )
+                    write_record(name, record, out_dir)
     if args.simulate:
-        record["simulate"] = bench_simulate(args.simulate, on_gpu)
+        record["simulate"] = bench_simulate(args.simulate, on_gpu, args.impl)
         write_record(name, record, out_dir)
     path = write_record(name, record, out_dir)
     print(f"wrote {path}")

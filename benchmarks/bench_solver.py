@@ -14,7 +14,7 @@ would not do: few of them are feasible.
 Reported per setting: how many gaits fell, in how many the fall verdict differs from the
 baseline, and for each metric the largest absolute and the median relative difference
 over the gaits that stood in both. Run:
-  python benchmarks/bench_solver.py [--backend native|mjx] [--n 24] [--pareto FILE]
+  python benchmarks/bench_solver.py [--backend native|mjx|warp] [--n 24] [--pareto FILE]
       [--settings 8/16 8/4 4/4 2/4 1/4 8/4/1e-6]   (ITERATIONS/LS_ITERATIONS[/TOLERANCE])
 Writes benchmarks/results/<--name, default solver_<backend>>.json.
 """
@@ -97,7 +97,7 @@ def compare(m, base) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--backend", choices=("native", "mjx"), default="native")
+    ap.add_argument("--backend", choices=("native", "mjx", "warp"), default="native")
     ap.add_argument("--n", type=int, default=24, help="gaits")
     ap.add_argument("--pareto", type=Path, default=DEFAULT_PARETO, help="a pareto.csv")
     ap.add_argument(

@@ -2,10 +2,12 @@
 
 `simulate(params)` walks every gait of a batch in the MuJoCo model (models/nao_lower.xml), from
 the planned initial pose, with the planned joint angles fed to the position actuators at the NAO
-control rate (100 Hz), and scores the rollout (`SimMetrics`). Two backends run the same physics:
+control rate (100 Hz), and scores the rollout (`SimMetrics`). Three backends run the same physics:
 
 - "mjx": one jit-compiled function, `jax.vmap` over gaits of a `lax.scan` over control ticks with
   an inner `lax.scan` over the physics substeps of a tick (float32 unless x64 is on);
+- "warp": the same function with MJX's MuJoCo Warp implementation of the physics step (NVIDIA
+  Warp kernels called from JAX; float32; needs `pip install 'naogait_jax[warp]'`);
 - "native": `mujoco.rollout` (C, multithreaded, float64) on the CPU.
 
 Both return the same per-tick observations (`_observe`) and per-substep accumulators
@@ -442,12 +444,44 @@ def _native_rollout(
 
 
 # --- MJX backend ---------------------------------------------------------------------------------
-@functools.lru_cache(maxsize=8)
-def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False):
-    """jit(vmap(one-gait rollout)) for this model (compiled once per batch shape)."""
+# MuJoCo Warp's buffers per gait: a sole box on the floor plane makes at most 4 contacts
+# (CONTACT_SLOTS); the constraint rows are 4 per contact (pyramidal cone, condim 3), at most
+# one per limited joint, and the HipYawPitch tie.
+_WARP_CONTACTS_PER_GAIT = 2 * CONTACT_SLOTS
+_WARP_ROWS_PER_GAIT = 4 * _WARP_CONTACTS_PER_GAIT + 16
+
+
+def warp_available() -> bool:
+    """Whether MJX's MuJoCo Warp implementation can run here (warp-lang importable)."""
+    try:
+        from mujoco.mjx.warp import WARP_INSTALLED
+    except ImportError:
+        return False
+    return bool(WARP_INSTALLED)
+
+
+def warp_data(m: mujoco.MjModel, n: int):
+    """One gait's MJX Data for the MuJoCo Warp implementation, to be vmapped over n gaits.
+
+    Warp's contact buffer spans the whole batch, so it is sized for n gaits here.
+    """
     from mujoco import mjx
 
-    mx = mjx.put_model(m)
+    return mjx.make_data(
+        m, impl="warp", naconmax=n * _WARP_CONTACTS_PER_GAIT, njmax=_WARP_ROWS_PER_GAIT
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False, impl: str = "jax"):
+    """jit(vmap(one-gait rollout)) for this model (compiled once per batch shape).
+
+    impl: MJX's implementation, "jax" (MJX's own JAX code) or "warp" (MuJoCo Warp's kernels,
+    called from JAX; float32, its buffers sized for the batch at trace time).
+    """
+    from mujoco import mjx
+
+    mx = mjx.put_model(m, impl=impl)
     lay = _layout(m)
     act = nm.actuator_indices(m)
     sagittal = np.zeros(12, bool)
@@ -457,8 +491,8 @@ def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False)
     def to_ctrl(u12: jnp.ndarray) -> jnp.ndarray:
         return jnp.zeros(m.nu, u12.dtype).at[act].set(u12)
 
-    def one(qpos0: jnp.ndarray, ctrl: jnp.ndarray, steady: jnp.ndarray):
-        d = mjx.make_data(mx)
+    def one(qpos0: jnp.ndarray, ctrl: jnp.ndarray, steady: jnp.ndarray, n: int):
+        d = warp_data(m, n) if impl == "warp" else mjx.make_data(mx)
         dtype = d.qpos.dtype
         d = d.replace(qpos=qpos0.astype(dtype))  # time 0, at rest
         acc0 = dict(
@@ -493,7 +527,11 @@ def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False)
         (_, acc), obs = jax.lax.scan(tick, (d, acc0), (ctrl[:-1], ctrl[1:]))
         return obs, acc
 
-    return jax.jit(jax.vmap(one))
+    def batch(qpos0: jnp.ndarray, ctrl: jnp.ndarray, steady: jnp.ndarray):
+        one_n = functools.partial(one, n=qpos0.shape[0])
+        return jax.vmap(one_n)(qpos0, ctrl, steady)
+
+    return jax.jit(batch)
 
 
 def _mjx_rollout(
@@ -505,9 +543,11 @@ def _mjx_rollout(
     steady: np.ndarray,
     with_qpos: bool = False,
     sharding=None,
+    impl: str = "jax",
 ) -> tuple[dict, dict]:
-    dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
-    fn = _mjx_fn(m, nsub, linear, with_qpos)
+    x64 = jax.config.jax_enable_x64 and impl == "jax"  # Warp computes in float32 only
+    dtype = jnp.float64 if x64 else jnp.float32
+    fn = _mjx_fn(m, nsub, linear, with_qpos, impl)
     args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady))
     if sharding is not None:
         # Each device rolls out its own gaits (the vmapped rollout partitions along the batch).
@@ -606,6 +646,9 @@ def _metrics(ref: _Reference, obs: dict, acc: dict, lay: _Layout, config: GaitCo
 
 
 # --- the entry point -----------------------------------------------------------------------------
+BACKENDS = ("auto", "mjx", "warp", "native")
+
+
 def default_backend() -> str:
     """What backend="auto" picks: "native" on a CPU-only JAX, "mjx" with an accelerator.
 
@@ -641,8 +684,9 @@ def simulate(
       config: the walk (default DEFAULT_CONFIG with `steady_steps` = 10 steady steps, i.e.
         n_steps = 11); see `sim_config`.
       steady_steps: override the number of steady steps (n_steps = steady_steps + 1).
-      backend: "mjx" (jit + vmap, any JAX device), "native" (mujoco.rollout on the CPU) or
-        "auto" (`default_backend()`).
+      backend: "mjx" (jit + vmap, any JAX device), "warp" (the same through MJX's MuJoCo Warp
+        implementation: needs warp-lang; an NVIDIA GPU or the CPU; float32), "native"
+        (mujoco.rollout on the CPU) or "auto" (`default_backend()`).
       control_rate: joint command rate [Hz]; 1 / (rate * timestep) must be a whole number of
         physics substeps.
       interpolation: "hold" (zero-order hold of the command at each tick) or "linear".
@@ -666,8 +710,19 @@ def simulate(
         params = GaitParams(*shd.to_host(tuple(params)))
     if backend == "auto":
         backend = default_backend()
-    if backend not in ("mjx", "native"):
-        raise ValueError(f"backend must be 'auto', 'mjx' or 'native', got {backend!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "warp":
+        if not warp_available():
+            raise ValueError(
+                "backend 'warp' needs NVIDIA's warp-lang (pip install warp-lang); "
+                "backend 'mjx' runs without it"
+            )
+        if sharding is not None:
+            raise ValueError(
+                "backend 'warp' rolls out on one device: pass gaits that are not sharded, "
+                "or use backend 'mjx'"
+            )
     if interpolation not in ("hold", "linear"):
         raise ValueError(f"interpolation must be 'hold' or 'linear', got {interpolation!r}")
     config = sim_config(config, steady_steps)
@@ -685,7 +740,10 @@ def simulate(
     if backend == "native":
         obs, acc = _native_rollout(m, qpos0, ref.q, nsub, linear, ref.steady, nthread, record_qpos)
     else:
-        obs, acc = _mjx_rollout(m, qpos0, ref.q, nsub, linear, ref.steady, record_qpos, sharding)
+        impl = "warp" if backend == "warp" else "jax"
+        obs, acc = _mjx_rollout(
+            m, qpos0, ref.q, nsub, linear, ref.steady, record_qpos, sharding, impl
+        )
     obs0 = _initial_obs(m, qpos0, ref.q[:, 0], record_qpos)
     obs = {k: np.concatenate([obs0[k][:, None], v], axis=1) for k, v in obs.items()}
     metrics, trace = _metrics(ref, obs, acc, lay, config)

@@ -265,7 +265,7 @@ def verify_results(
     Args:
       results_dir: a folder written by the CLI (pareto.csv and/or best_gait.json needed).
       steady_steps: steady steps of each simulated walk (the folder's GaitConfig otherwise).
-      backend: sim backend ("auto", "mjx", "native").
+      backend: sim backend ("auto", "mjx", "warp", "native").
       include_seed: also simulate the seed's Table 5 gait (Z1 clamped to 0.020 m).
       max_gaits: simulate at most this many Pareto gaits (the first rows).
       video: render the representative gait.
@@ -396,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = _Parser(description="Simulate a results folder's gaits in MuJoCo (naogait_jax.verify).")
     ap.add_argument("results_dir", help="folder written by naogait-run-ga")
     ap.add_argument("--steady-steps", type=int, default=sim.DEFAULT_STEADY_STEPS)
-    ap.add_argument("--backend", choices=("auto", "mjx", "native"), default="auto")
+    ap.add_argument("--backend", choices=sim.BACKENDS, default="auto")
     ap.add_argument("--max-gaits", type=int, default=None, help="first N Pareto gaits only")
     ap.add_argument("--no-seed", action="store_true", help="skip the seed's Table 5 gait")
     ap.add_argument("--no-video", action="store_true")
@@ -414,6 +414,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--iterations and --ls-iterations must be >= 1")
     if args.tolerance is not None and not args.tolerance > 0:
         ap.error("--tolerance must be positive")
+    if args.backend == "warp" and not sim.warp_available():
+        ap.error("--backend warp needs NVIDIA's warp-lang (pip install warp-lang)")
     names = ("timestep", "iterations", "ls_iterations", "tolerance")
     extra = {k: v for k in names if (v := getattr(args, k)) is not None}
     try:

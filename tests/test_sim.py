@@ -101,10 +101,8 @@ def test_impossible_gait_caught(native) -> None:
     assert m.flagged[IMPOSSIBLE]  # its legs cannot reach: the plan itself is flagged
 
 
-@pytest.mark.slow
-def test_mjx_agrees_with_native(native, mjx_metrics) -> None:
-    a, _ = native
-    b = mjx_metrics
+def _assert_agrees_with_native(a: sim.SimMetrics, b: sim.SimMetrics) -> None:
+    """Float32 metrics b of an MJX implementation against native MuJoCo's (float64) a."""
     np.testing.assert_array_equal(a.fell, b.fell)
     np.testing.assert_array_equal(a.flagged, b.flagged)
     for i in (STAND, WALK):
@@ -114,6 +112,24 @@ def test_mjx_agrees_with_native(native, mjx_metrics) -> None:
         np.testing.assert_allclose(b.peak_torque_ratio[i], a.peak_torque_ratio[i], rtol=RTOL_PEAK)
     assert abs(a.cop_rmse[STAND] - b.cop_rmse[STAND]) < ATOL_COP
     assert abs(a.forward_speed[STAND] - b.forward_speed[STAND]) < 1e-3
+
+
+@pytest.mark.slow
+def test_mjx_agrees_with_native(native, mjx_metrics) -> None:
+    _assert_agrees_with_native(native[0], mjx_metrics)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sim.warp_available(), reason="needs warp-lang (MJX's MuJoCo Warp)")
+def test_warp_agrees_with_native(native) -> None:
+    b = sim.simulate(_params(), SHORT, backend="warp", settle_time=SETTLE)
+    _assert_agrees_with_native(native[0], b)
+
+
+def test_warp_backend_asks_for_warp_lang(monkeypatch) -> None:
+    monkeypatch.setattr(sim, "warp_available", lambda: False)
+    with pytest.raises(ValueError, match="warp-lang"):
+        sim.simulate(_params(), SHORT, backend="warp")
 
 
 def test_bad_arguments() -> None:
