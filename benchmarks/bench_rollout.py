@@ -185,6 +185,10 @@ def main(argv: list[str] | None = None) -> int:
 
     env = print_environment()
     env["mujoco"] = mujoco.__version__
+    if "warp" in args.impl:
+        import warp
+
+        env["warp"] = warp.__version__
     m = sim_model(
         iterations=args.iterations, ls_iterations=args.ls_iterations, tolerance=args.tolerance
     )
