@@ -16,7 +16,10 @@ baseline, and for each metric the largest absolute and the median relative diffe
 over the gaits that stood in both. Run:
   python benchmarks/bench_solver.py [--backend native|mjx|warp] [--n 24] [--pareto FILE]
       [--settings 8/16 8/4 4/4 2/4 1/4 8/4/1e-6]   (ITERATIONS/LS_ITERATIONS[/TOLERANCE])
-Writes benchmarks/results/<--name, default solver_<backend>>.json.
+      [--baseline-backend native]   (the baseline setting simulated by another backend: e.g.
+      `--backend warp --baseline-backend native --settings 8/4` checks one implementation
+      of the physics against another at the model's setting)
+Writes benchmarks/results/<--name, default solver_<backend>[_vs_<baseline backend>]>.json.
 """
 
 from __future__ import annotations
@@ -98,6 +101,12 @@ def compare(m, base) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--backend", choices=("native", "mjx", "warp"), default="native")
+    ap.add_argument(
+        "--baseline-backend",
+        choices=("native", "mjx", "warp"),
+        default=None,
+        help="simulate the baseline (the first setting) with this backend (default: --backend)",
+    )
     ap.add_argument("--n", type=int, default=24, help="gaits")
     ap.add_argument("--pareto", type=Path, default=DEFAULT_PARETO, help="a pareto.csv")
     ap.add_argument(
@@ -117,7 +126,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--pareto: no such file: {args.pareto}")
 
     from naogait_jax.params import GaitParams
-    from naogait_jax.sim import simulate
+    from naogait_jax.sim import simulate, warp_available
+
+    if "warp" in (args.backend, args.baseline_backend) and not warp_available():
+        ap.error("backend warp needs warp-lang (pip install warp-lang)")
 
     env = print_environment()
     X = pareto_gaits(args.pareto, args.n)
@@ -125,6 +137,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(X)} gaits from {args.pareto}")
     record = {"env": env, "args": {**vars(args), "pareto": str(args.pareto)}, "gaits": X}
     runs = {}
+    base = None
+    if args.baseline_backend:
+        it, ls, tol = args.settings[0]
+        t0 = time.perf_counter()
+        base = simulate(
+            p, backend=args.baseline_backend, iterations=it, ls_iterations=ls, tolerance=tol
+        )
+        print(
+            f"baseline {args.baseline_backend} {_label(args.settings[0])}: "
+            f"{time.perf_counter() - t0:.1f} s, {int(base.fell.sum())} fell"
+        )
     for setting in args.settings:
         it, ls, tol = setting
         t0 = time.perf_counter()
@@ -133,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         wall = time.perf_counter() - t0
         print(f"{_label(setting)}: {wall:.1f} s (compile included), {int(m.fell.sum())} fell")
-    base = runs[args.settings[0]]
+    base = base if base is not None else runs[args.settings[0]]
     record["settings"] = []
     for setting, m in runs.items():
         it, ls, tol = setting
@@ -145,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{c['fall_verdict_differs']:3d}  median relative difference: {worst}, energy "
             f"{c['energy']['median_rel']:.2%}"
         )
-    name = args.name or f"solver_{args.backend}"
+    versus = f"_vs_{args.baseline_backend}" if args.baseline_backend else ""
+    name = args.name or f"solver_{args.backend}{versus}"
     path = write_record(name, record, Path(args.out_dir) if args.out_dir else None)
     print(f"wrote {path}")
     return 0
