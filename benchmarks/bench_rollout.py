@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         from naogait_jax.sim import warp_available
 
         if not warp_available():
-            ap.error("--impl warp needs warp-lang (pip install warp-lang)")
+            ap.error("--impl warp needs warp-lang (pip install 'naogait_jax[warp]')")
     name = args.name or f"rollout_{jax.default_backend()}"
     out_dir = Path(args.out_dir) if args.out_dir else None
 

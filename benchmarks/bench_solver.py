@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     from naogait_jax.sim import simulate, warp_available
 
     if "warp" in (args.backend, args.baseline_backend) and not warp_available():
-        ap.error("backend warp needs warp-lang (pip install warp-lang)")
+        ap.error("backend warp needs warp-lang (pip install 'naogait_jax[warp]')")
 
     env = print_environment()
     X = pareto_gaits(args.pareto, args.n)

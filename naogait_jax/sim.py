@@ -445,8 +445,8 @@ def _native_rollout(
 
 # --- MJX backend ---------------------------------------------------------------------------------
 # MuJoCo Warp's buffers per gait: a sole box on the floor plane makes at most 4 contacts
-# (CONTACT_SLOTS); the constraint rows are 4 per contact (pyramidal cone, condim 3), at most
-# one per limited joint, and the HipYawPitch tie.
+# (CONTACT_SLOTS); the constraint rows are 4 per contact (pyramidal cone, condim 3), then at most
+# 13 more: one per limited joint (12) and the HipYawPitch tie; Warp drops what overflows.
 _WARP_CONTACTS_PER_GAIT = 2 * CONTACT_SLOTS
 _WARP_ROWS_PER_GAIT = 4 * _WARP_CONTACTS_PER_GAIT + 16
 
@@ -715,7 +715,7 @@ def simulate(
     if backend == "warp":
         if not warp_available():
             raise ValueError(
-                "backend 'warp' needs NVIDIA's warp-lang (pip install warp-lang); "
+                "backend 'warp' needs NVIDIA's warp-lang (pip install 'naogait_jax[warp]'); "
                 "backend 'mjx' runs without it"
             )
         if sharding is not None:

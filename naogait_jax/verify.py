@@ -415,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.tolerance is not None and not args.tolerance > 0:
         ap.error("--tolerance must be positive")
     if args.backend == "warp" and not sim.warp_available():
-        ap.error("--backend warp needs NVIDIA's warp-lang (pip install warp-lang)")
+        ap.error("--backend warp needs NVIDIA's warp-lang (pip install 'naogait_jax[warp]')")
     names = ("timestep", "iterations", "ls_iterations", "tolerance")
     extra = {k: v for k in names if (v := getattr(args, k)) is not None}
     try:

@@ -126,10 +126,16 @@ def test_warp_agrees_with_native(native) -> None:
     _assert_agrees_with_native(native[0], b)
 
 
-def test_warp_backend_asks_for_warp_lang(monkeypatch) -> None:
+def test_warp_backend_asks_for_warp_lang(tmp_path, monkeypatch, capsys) -> None:
+    from naogait_jax import verify
+
     monkeypatch.setattr(sim, "warp_available", lambda: False)
-    with pytest.raises(ValueError, match="warp-lang"):
+    with pytest.raises(ValueError, match=r"naogait_jax\[warp\]"):
         sim.simulate(_params(), SHORT, backend="warp")
+    with pytest.raises(SystemExit) as e:
+        verify.main([str(tmp_path), "--backend", "warp"])
+    assert e.value.code == 2
+    assert "warp-lang" in capsys.readouterr().err
 
 
 def test_bad_arguments() -> None:
