@@ -75,15 +75,14 @@ def bench_native(m, batch: int, nstep: int, threads: int, repeat: int) -> dict:
 def bench_mjx(m, batch: int, nstep: int, repeat: int, device, impl: str = "jax") -> dict:
     from mujoco import mjx
 
-    from naogait_jax.sim import warp_data
+    from naogait_jax.sim import mjx_data
 
     qpos0, ctrl = workload(m, batch, nstep)
     with jax.default_device(device):
         mx = mjx.put_model(m, impl=impl)
 
         def one(u):
-            d = warp_data(m, batch) if impl == "warp" else mjx.make_data(mx)
-            d = d.replace(qpos=jnp.asarray(qpos0, jnp.float32))
+            d = mjx_data(m, mx, batch).replace(qpos=jnp.asarray(qpos0, jnp.float32))
 
             def step(d, uu):
                 return mjx.step(mx, d.replace(ctrl=uu)), None

@@ -460,13 +460,13 @@ def warp_available() -> bool:
     return bool(WARP_INSTALLED)
 
 
-def warp_data(m: mujoco.MjModel, n: int):
-    """One gait's MJX Data for the MuJoCo Warp implementation, to be vmapped over n gaits.
-
-    Warp's contact buffer spans the whole batch, so it is sized for n gaits here.
-    """
+def mjx_data(m: mujoco.MjModel, mx, n: int):
+    """One gait's MJX Data for the MJX model mx (`mjx.put_model(m, impl=...)`), to be vmapped
+    over n gaits. Warp's contact buffer spans the whole batch, so it is sized for n gaits."""
     from mujoco import mjx
 
+    if mx.impl != mjx.Impl.WARP:
+        return mjx.make_data(mx)
     return mjx.make_data(
         m, impl="warp", naconmax=n * _WARP_CONTACTS_PER_GAIT, njmax=_WARP_ROWS_PER_GAIT
     )
@@ -492,7 +492,7 @@ def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False,
         return jnp.zeros(m.nu, u12.dtype).at[act].set(u12)
 
     def one(qpos0: jnp.ndarray, ctrl: jnp.ndarray, steady: jnp.ndarray, n: int):
-        d = warp_data(m, n) if impl == "warp" else mjx.make_data(mx)
+        d = mjx_data(m, mx, n)
         dtype = d.qpos.dtype
         d = d.replace(qpos=qpos0.astype(dtype))  # time 0, at rest
         acc0 = dict(
