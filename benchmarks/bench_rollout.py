@@ -8,12 +8,14 @@ as in a walk. `--nstep` physics steps per rollout (default 500 = 1 s at 2 ms).
 - native: `mujoco.rollout.Rollout(nthread=--threads)` (C, float64); the call is timed;
 - mjx: `jit(vmap(scan(mjx.step)))` compiled ahead of time (compile time reported apart), run on
   JAX's default device (on a GPU machine also on the CPU with --mjx-cpu); `--impl jax warp`
-  times MJX's own JAX implementation and its MuJoCo Warp one (needs warp-lang) side by side.
+  times MJX's own JAX implementation and its MuJoCo Warp one (needs warp-lang) side by side;
+  on a GPU `--warp-graph-mode WARP_STAGED WARP` times Warp with the library's CUDA-graph mode
+  and with MJX's default (`sim.mjx_model` says why they differ).
 
 steps/s = batch x nstep / median wall time. Run:
   python benchmarks/bench_rollout.py [--max-batch 64] [--nstep 500] [--threads 2]
       [--iterations N --ls-iterations M --tolerance TOL]   (solver settings other than the
-      model file's) [--impl jax warp]
+      model file's) [--impl jax warp] [--warp-graph-mode WARP_STAGED WARP]
 Writes benchmarks/results/<--name, default rollout_<platform>>.json.
 """
 
@@ -33,7 +35,7 @@ import numpy as np  # noqa: E402
 from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
 
 from naogait_jax import model as nm  # noqa: E402
-from naogait_jax.sim import sim_model  # noqa: E402
+from naogait_jax.sim import WARP_GRAPH_MODES, sim_model  # noqa: E402
 
 BATCHES = (1, 4, 16, 64, 256, 1024, 4096, 8192)
 SLOW_CALL_S = 30.0  # a warm call slower than this is timed once only
@@ -72,14 +74,16 @@ def bench_native(m, batch: int, nstep: int, threads: int, repeat: int) -> dict:
     return {"batch": batch, "steps_per_s": batch * nstep / t.median_s, **t.as_dict()}
 
 
-def bench_mjx(m, batch: int, nstep: int, repeat: int, device, impl: str = "jax") -> dict:
+def bench_mjx(
+    m, batch: int, nstep: int, repeat: int, device, impl: str = "jax", graph_mode: str | None = None
+) -> dict:
     from mujoco import mjx
 
-    from naogait_jax.sim import mjx_data
+    from naogait_jax.sim import mjx_data, mjx_model
 
     qpos0, ctrl = workload(m, batch, nstep)
     with jax.default_device(device):
-        mx = mjx.put_model(m, impl=impl)
+        mx = mjx_model(m, impl, graph_mode, device)
 
         def one(u):
             d = mjx_data(m, mx, batch).replace(qpos=jnp.asarray(qpos0, jnp.float32))
@@ -100,6 +104,7 @@ def bench_mjx(m, batch: int, nstep: int, repeat: int, device, impl: str = "jax")
     return {
         "batch": batch,
         "impl": impl,
+        "graph_mode": graph_mode if impl == "warp" and device.platform != "cpu" else None,
         "steps_per_s": batch * nstep / t.median_s,
         "compile_s": compile_s,
         "device": str(device.device_kind),
@@ -171,6 +176,14 @@ def main(argv: list[str] | None = None) -> int:
         default=["jax"],
         help="MJX's implementations to time (warp: MuJoCo Warp, needs warp-lang)",
     )
+    ap.add_argument(
+        "--warp-graph-mode",
+        nargs="+",
+        choices=WARP_GRAPH_MODES,
+        default=[WARP_GRAPH_MODES[0]],
+        help="with --impl warp on a GPU: how Warp launches the step's kernels (the library's: "
+        "WARP_STAGED; MJX's own default: WARP)",
+    )
     ap.add_argument("--name", default=None)
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
     args = ap.parse_args(argv)
@@ -200,6 +213,11 @@ def main(argv: list[str] | None = None) -> int:
     record: dict = {"env": env, "args": vars(args), "native": [], "mjx": [], "mjx_cpu": []}
     sizes = lambda top: [b for b in (args.batches or BATCHES) if b <= top] or [1]
 
+    def variants(dev) -> list[tuple[str, str | None]]:
+        """(impl, Warp graph mode) pairs to time on dev; graph modes apply to Warp on a GPU."""
+        modes = args.warp_graph_mode if dev.platform != "cpu" else [None]
+        return [(i, g) for i in args.impl for g in (modes if i == "warp" else [None])]
+
     if not args.skip_native:
         for b in sizes(args.max_batch_native or args.max_batch):
             r = bench_native(m, b, args.nstep, args.threads, args.repeat)
@@ -213,11 +231,11 @@ def main(argv: list[str] | None = None) -> int:
             runs = [("mjx_cpu", jax.devices("cpu")[0], args.max_batch_mjx_cpu)]
         for key, dev, top in runs:
             for b in sizes(top):
-                for impl in args.impl:
-                    r = bench_mjx(m, b, args.nstep, args.repeat, dev, impl)
+                for impl, mode in variants(dev):
+                    r = bench_mjx(m, b, args.nstep, args.repeat, dev, impl, mode)
                     record[key].append(r)
                     print(
-                        f"{key:8s} {impl:4s} {dev.platform:4s}  batch {b:5d}: "
+                        f"{key:8s} {impl:4s} {mode or '':14s} {dev.platform:4s}  batch {b:5d}: "
                         f"{r['steps_per_s']:12,.0f} steps/s  (compile {r['compile_s']:.1f} s)"
                     )
                     write_record(name, record, out_dir)

@@ -451,6 +451,13 @@ _WARP_CONTACTS_PER_GAIT = 2 * CONTACT_SLOTS
 _WARP_ROWS_PER_GAIT = 4 * _WARP_CONTACTS_PER_GAIT + 16
 
 
+_WARP_MISSING = (
+    "backend 'warp' needs NVIDIA's warp-lang (pip install 'naogait_jax[warp]'); "
+    "backend 'mjx' runs without it"
+)
+WARP_GRAPH_MODES = ("WARP_STAGED", "WARP", "WARP_STAGED_EX", "NONE")
+
+
 def warp_available() -> bool:
     """Whether MJX's MuJoCo Warp implementation can run here (warp-lang importable)."""
     try:
@@ -460,8 +467,37 @@ def warp_available() -> bool:
     return bool(WARP_INSTALLED)
 
 
+def mjx_model(m: mujoco.MjModel, impl: str = "jax", graph_mode: str | None = None, device=None):
+    """MJX model of m for MJX's implementation impl ("jax" or "warp") on device (default: JAX's).
+
+    graph_mode (Warp on a GPU only): how the Warp step's kernels are launched, one of
+    WARP_GRAPH_MODES (names of `warp.JaxCallableGraphMode`). The default here is "WARP_STAGED":
+    the step is captured once as a CUDA graph that copies its inputs and outputs through fixed
+    staging buffers, and that graph is replayed at every step. MJX's own default, "WARP", keys
+    its graphs on the buffers' addresses, which in this rollout's scan do not repeat within its
+    cache of 32, so it captures anew and launches about 117 kernels from Python at every step
+    (BENCHMARKS.md measures both).
+    On a CPU Warp takes MJX's choice (JAX's, the only one there).
+    """
+    from mujoco import mjx
+
+    if impl != "warp":
+        return mjx.put_model(m, device=device, impl=impl)
+    if not warp_available():
+        raise ValueError(_WARP_MISSING)
+    graph_mode = graph_mode or WARP_GRAPH_MODES[0]
+    if graph_mode not in WARP_GRAPH_MODES:
+        raise ValueError(f"graph_mode must be one of {WARP_GRAPH_MODES}, got {graph_mode!r}")
+    if (device or jax.devices()[0]).platform == "cpu":
+        return mjx.put_model(m, device=device, impl="warp")
+    from mujoco.mjx.warp import types as warp_types
+
+    mode = getattr(warp_types.GraphMode, graph_mode)
+    return mjx.put_model(m, device=device, impl="warp", graph_mode=mode)
+
+
 def mjx_data(m: mujoco.MjModel, mx, n: int):
-    """One gait's MJX Data for the MJX model mx (`mjx.put_model(m, impl=...)`), to be vmapped
+    """One gait's MJX Data for the MJX model mx (`mjx_model(m, impl)`), to be vmapped
     over n gaits. Warp's contact buffer spans the whole batch, so it is sized for n gaits."""
     from mujoco import mjx
 
@@ -481,7 +517,7 @@ def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False,
     """
     from mujoco import mjx
 
-    mx = mjx.put_model(m, impl=impl)
+    mx = mjx_model(m, impl)
     lay = _layout(m)
     act = nm.actuator_indices(m)
     sagittal = np.zeros(12, bool)
@@ -714,10 +750,7 @@ def simulate(
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "warp":
         if not warp_available():
-            raise ValueError(
-                "backend 'warp' needs NVIDIA's warp-lang (pip install 'naogait_jax[warp]'); "
-                "backend 'mjx' runs without it"
-            )
+            raise ValueError(_WARP_MISSING)
         if sharding is not None:
             raise ValueError(
                 "backend 'warp' rolls out on one device: pass gaits that are not sharded, "

@@ -138,6 +138,34 @@ def test_warp_backend_asks_for_warp_lang(tmp_path, monkeypatch, capsys) -> None:
     assert "warp-lang" in capsys.readouterr().err
 
 
+def test_mjx_model_picks_warp_graph_mode(monkeypatch) -> None:
+    """On a GPU the Warp step replays one staged CUDA graph (MJX's own default captures anew at
+    every step in a scan: BENCHMARKS.md); on a CPU MJX's choice stands; bad names are refused."""
+    from types import SimpleNamespace
+
+    from mujoco import mjx
+    from mujoco.mjx.warp import types as warp_types
+
+    seen = []
+    monkeypatch.setattr(sim, "warp_available", lambda: True)
+    monkeypatch.setattr(mjx, "put_model", lambda m, **kw: seen.append(kw))
+    modes = SimpleNamespace(**{g: g.lower() for g in sim.WARP_GRAPH_MODES})
+    monkeypatch.setattr(warp_types, "GraphMode", modes)
+    m = sim.sim_model()
+    gpu, cpu = SimpleNamespace(platform="gpu"), SimpleNamespace(platform="cpu")
+    sim.mjx_model(m, "warp", device=gpu)
+    sim.mjx_model(m, "warp", "WARP", device=gpu)
+    sim.mjx_model(m, "warp", device=cpu)
+    sim.mjx_model(m, "jax", device=gpu)
+    assert [kw.get("graph_mode") for kw in seen] == ["warp_staged", "warp", None, None]
+    assert [kw["impl"] for kw in seen] == ["warp", "warp", "warp", "jax"]
+    with pytest.raises(ValueError, match="graph_mode"):
+        sim.mjx_model(m, "warp", "FASTEST", device=gpu)
+    monkeypatch.setattr(sim, "warp_available", lambda: False)
+    with pytest.raises(ValueError, match=r"naogait_jax\[warp\]"):
+        sim.mjx_model(m, "warp", device=gpu)
+
+
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="backend"):
         sim.simulate(_params(), SHORT, backend="gpu-please")
