@@ -7,7 +7,8 @@ control rate (100 Hz), and scores the rollout (`SimMetrics`). Three backends run
 - "mjx": one jit-compiled function, `jax.vmap` over gaits of a `lax.scan` over control ticks with
   an inner `lax.scan` over the physics substeps of a tick (float32 unless x64 is on);
 - "warp": the same function with MJX's MuJoCo Warp implementation of the physics step (NVIDIA
-  Warp kernels called from JAX; float32; needs `pip install 'naogait_jax[warp]'`);
+  Warp kernels called from JAX; float32; on a GPU each step replays one staged CUDA graph,
+  `mjx_model`; needs `pip install 'naogait_jax[warp]'`);
 - "native": `mujoco.rollout` (C, multithreaded, float64) on the CPU.
 
 Both return the same per-tick observations (`_observe`) and per-substep accumulators
