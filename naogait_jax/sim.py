@@ -475,7 +475,7 @@ def mjx_model(m: mujoco.MjModel, impl: str = "jax", graph_mode: str | None = Non
     WARP_GRAPH_MODES (names of `warp.JaxCallableGraphMode`). The default here is "WARP_STAGED":
     the step is captured once as a CUDA graph that copies its inputs and outputs through fixed
     staging buffers, and that graph is replayed at every step. MJX's own default, "WARP", keys
-    its graphs on the buffers' addresses, which in this rollout's scan do not repeat within its
+    its graphs on the buffers' addresses, which in a scan of steps do not repeat within its
     cache of 32, so it captures anew and launches about 117 kernels from Python at every step
     (BENCHMARKS.md measures both).
     On a CPU Warp takes MJX's choice (JAX's, the only one there).
