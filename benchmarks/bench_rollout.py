@@ -16,6 +16,7 @@ steps/s = batch x nstep / median wall time. Run:
   python benchmarks/bench_rollout.py [--max-batch 64] [--nstep 500] [--threads 2]
       [--iterations N --ls-iterations M --tolerance TOL]   (solver settings other than the
       model file's) [--impl jax warp] [--warp-graph-mode WARP_STAGED WARP]
+      [--unroll 4 --xla-graph-min-size 1]   (MJX's own testspeed's settings)
 Writes benchmarks/results/<--name, default rollout_<platform>>.json.
 """
 
@@ -75,7 +76,15 @@ def bench_native(m, batch: int, nstep: int, threads: int, repeat: int) -> dict:
 
 
 def bench_mjx(
-    m, batch: int, nstep: int, repeat: int, device, impl: str = "jax", graph_mode: str | None = None
+    m,
+    batch: int,
+    nstep: int,
+    repeat: int,
+    device,
+    impl: str = "jax",
+    graph_mode: str | None = None,
+    unroll: int = 1,
+    graph_min_size: int | None = None,
 ) -> dict:
     from mujoco import mjx
 
@@ -91,11 +100,14 @@ def bench_mjx(
             def step(d, uu):
                 return mjx.step(mx, d.replace(ctrl=uu)), None
 
-            d, _ = jax.lax.scan(step, d, u)
+            d, _ = jax.lax.scan(step, d, u, unroll=unroll)
             return d.qpos[2]
 
         u = jax.device_put(jnp.asarray(ctrl, jnp.float32), device)
-        compiled, compile_s = aot_compile(jax.vmap(one), u, library_options=False)
+        options = {} if graph_min_size is None else {"xla_gpu_graph_min_graph_size": graph_min_size}
+        compiled, compile_s = aot_compile(
+            jax.vmap(one), u, library_options=False, compiler_options=options or None
+        )
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(u))
         first = time.perf_counter() - t0
@@ -105,6 +117,8 @@ def bench_mjx(
         "batch": batch,
         "impl": impl,
         "graph_mode": graph_mode if impl == "warp" and device.platform != "cpu" else None,
+        "unroll": unroll,
+        "xla_gpu_graph_min_graph_size": graph_min_size,
         "steps_per_s": batch * nstep / t.median_s,
         "compile_s": compile_s,
         "device": str(device.device_kind),
@@ -184,9 +198,19 @@ def main(argv: list[str] | None = None) -> int:
         help="with --impl warp on a GPU: how Warp launches the step's kernels (the library's: "
         "WARP_STAGED; MJX's own default: WARP)",
     )
+    ap.add_argument("--unroll", type=int, default=1, help="unroll of the scan over steps")
+    ap.add_argument(
+        "--xla-graph-min-size",
+        type=int,
+        default=None,
+        help="XLA's xla_gpu_graph_min_graph_size for the rollout (1: its command buffers "
+        "capture the loop body)",
+    )
     ap.add_argument("--name", default=None)
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
     args = ap.parse_args(argv)
+    if args.unroll < 1:
+        ap.error("--unroll must be >= 1")
     if "warp" in args.impl:
         from naogait_jax.sim import warp_available
 
@@ -232,7 +256,17 @@ def main(argv: list[str] | None = None) -> int:
         for key, dev, top in runs:
             for b in sizes(top):
                 for impl, mode in variants(dev):
-                    r = bench_mjx(m, b, args.nstep, args.repeat, dev, impl, mode)
+                    r = bench_mjx(
+                        m,
+                        b,
+                        args.nstep,
+                        args.repeat,
+                        dev,
+                        impl,
+                        mode,
+                        args.unroll,
+                        args.xla_graph_min_size,
+                    )
                     record[key].append(r)
                     print(
                         f"{key:8s} {impl:4s} {mode or '':14s} {dev.platform:4s}  batch {b:5d}: "
