@@ -104,9 +104,11 @@ def bench_mjx(
             return d.qpos[2]
 
         u = jax.device_put(jnp.asarray(ctrl, jnp.float32), device)
-        options = {} if graph_min_size is None else {"xla_gpu_graph_min_graph_size": graph_min_size}
+        options = (
+            None if graph_min_size is None else {"xla_gpu_graph_min_graph_size": graph_min_size}
+        )
         compiled, compile_s = aot_compile(
-            jax.vmap(one), u, library_options=False, compiler_options=options or None
+            jax.vmap(one), u, library_options=False, compiler_options=options
         )
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(u))
@@ -116,7 +118,7 @@ def bench_mjx(
     return {
         "batch": batch,
         "impl": impl,
-        "graph_mode": graph_mode if impl == "warp" and device.platform != "cpu" else None,
+        "graph_mode": graph_mode,
         "unroll": unroll,
         "xla_gpu_graph_min_graph_size": graph_min_size,
         "steps_per_s": batch * nstep / t.median_s,
