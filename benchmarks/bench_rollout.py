@@ -17,6 +17,7 @@ steps/s = batch x nstep / median wall time. Run:
       [--iterations N --ls-iterations M --tolerance TOL]   (solver settings other than the
       model file's) [--impl jax warp] [--warp-graph-mode WARP_STAGED WARP]
       [--unroll 4 --xla-graph-min-size 1]   (MJX's own testspeed's settings)
+      [--work]   (XLA's flops of a step, the solver's loops unrolled)
 Writes benchmarks/results/<--name, default rollout_<platform>>.json.
 """
 
@@ -162,6 +163,63 @@ def bench_simulate(n: int, on_gpu: bool, impls: list[str]) -> list[dict]:
     return out
 
 
+# --- the work of one MJX step (--work) ----------------------------------------------------------
+# XLA's count of a program counts each loop body once, so the Newton solver's loops are unrolled
+# for the count: its line search (a scan whose steps all run under vmap, where a cond computes
+# both branches) and its while loop, for a fixed number of iterations.
+def _unrolled_search(cond_fun, body_fun, init_val, max_iter):
+    """mjx solver's _while_loop_scan as straight-line code: max_iter steps, done ones frozen."""
+    val, go = init_val, cond_fun(init_val)
+    for _ in range(max_iter):
+        nxt = body_fun(val)
+        val = jax.tree.map(lambda a, b, go=go: jnp.where(go, a, b), nxt, val)
+        go = go & cond_fun(nxt)
+    return val
+
+
+def step_flops(m: mujoco.MjModel, newton_iterations: int) -> float:
+    """XLA's flop count of one MJX (JAX implementation) step of one gait, its solver running
+    newton_iterations Newton iterations of m.opt.ls_iterations line-search steps each
+    (the count of the program before optimisation, lowered for the CPU)."""
+    from unittest import mock
+
+    from mujoco import mjx
+    from mujoco.mjx._src import solver
+
+    def fixed(cond_fun, body_fun, init_val):
+        for _ in range(newton_iterations):
+            init_val = body_fun(init_val)
+        return init_val
+
+    cpu = jax.devices("cpu")[0]
+    with jax.default_device(cpu):
+        mx = mjx.put_model(m, device=cpu)
+        d = mjx.make_data(mx)
+        with (
+            mock.patch.object(solver, "_while_loop_scan", _unrolled_search),
+            mock.patch.object(solver.jax.lax, "while_loop", fixed),
+        ):
+            # a fresh function: jit's trace cache would hand back the first count
+            ca = jax.jit(lambda mx, d: mjx.step(mx, d)).lower(mx, d).cost_analysis()
+    ca = ca[0] if isinstance(ca, list) else ca
+    return float(ca["flops"])
+
+
+def bench_work(m: mujoco.MjModel) -> dict:
+    """Flops of one step of one gait: a Newton iteration's (its line-search steps all run, as
+    under vmap) and the rest's, and the step's with all m.opt.iterations iterations run. Under
+    vmap the solver's loop runs until the batch's slowest member is done, so a batch's step
+    costs the rest plus (its largest iteration count) x a Newton iteration's."""
+    f1, f2 = step_flops(m, 1), step_flops(m, 2)
+    per_iteration = f2 - f1
+    rest = f1 - per_iteration
+    return {
+        "flops_per_newton_iteration": per_iteration,
+        "flops_outside_solver_loop": rest,
+        "flops_at_max_iterations": rest + m.opt.iterations * per_iteration,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     on_gpu = jax.default_backend() != "cpu"
@@ -207,6 +265,11 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="XLA's xla_gpu_graph_min_graph_size for the rollout (1: its command buffers "
         "capture the loop body)",
+    )
+    ap.add_argument(
+        "--work",
+        action="store_true",
+        help="also count the work of one MJX step (XLA's flops, the solver's loops unrolled)",
     )
     ap.add_argument("--name", default=None)
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
@@ -275,6 +338,15 @@ def main(argv: list[str] | None = None) -> int:
                         f"{r['steps_per_s']:12,.0f} steps/s  (compile {r['compile_s']:.1f} s)"
                     )
                     write_record(name, record, out_dir)
+    if args.work:
+        w = record["work"] = bench_work(m)
+        write_record(name, record, out_dir)
+        print(
+            f"work: {w['flops_outside_solver_loop']:,.0f} flops a step outside the solver's loop, "
+            f"{w['flops_per_newton_iteration']:,.0f} a Newton iteration "
+            f"({m.opt.ls_iterations} line-search steps), "
+            f"{w['flops_at_max_iterations']:,.0f} with all {m.opt.iterations} iterations"
+        )
     if args.simulate:
         record["simulate"] = bench_simulate(args.simulate, on_gpu, args.impl)
         write_record(name, record, out_dir)
