@@ -186,6 +186,8 @@ def step_flops(m: mujoco.MjModel, newton_iterations: int) -> float:
     from mujoco import mjx
     from mujoco.mjx._src import solver
 
+    from naogait_jax.sim import mjx_data, mjx_model
+
     def fixed(cond_fun, body_fun, init_val):
         for _ in range(newton_iterations):
             init_val = body_fun(init_val)
@@ -193,8 +195,8 @@ def step_flops(m: mujoco.MjModel, newton_iterations: int) -> float:
 
     cpu = jax.devices("cpu")[0]
     with jax.default_device(cpu):
-        mx = mjx.put_model(m, device=cpu)
-        d = mjx.make_data(mx)
+        mx = mjx_model(m, "jax", device=cpu)
+        d = mjx_data(m, mx, 1)
         with (
             mock.patch.object(solver, "_while_loop_scan", _unrolled_search),
             mock.patch.object(solver.jax.lax, "while_loop", fixed),
