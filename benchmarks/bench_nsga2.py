@@ -11,13 +11,22 @@ Part 2, time per generation for pop 100 .. ``--max-pop`` (default 10,000; on a G
 figures per size: generations 1..G from a random start (many fronts: the costly phase of the
 sort) and G generations after ``--burn-in`` generations (a converged population, few fronts).
 
+Part 3 (``--work-of RECORD``): the work of one generation at each size of a part-2 record (a
+GPU's, say), counted by XLA at the same shapes for this machine's default device: flops, bytes
+accessed, and the bit-packed domination relation's traffic, with the sort's fronts as the
+record's run peeled them after burn-in; and the fraction of the record's device's peak that its
+measured time per generation reaches. Flops do not depend on the device; bytes do (fusion).
+
 Run:  python benchmarks/bench_nsga2.py [--max-pop 2000] [--skip-pymoo]
-Writes benchmarks/results/<--name, default nsga2_<platform>>.json.
+      python benchmarks/bench_nsga2.py --work-of benchmarks/results/nsga2_gpu.json
+Writes benchmarks/results/<--name, default nsga2_<platform>>.json (part 3:
+<record>_work_<platform>.json).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -30,11 +39,17 @@ import numpy as np  # noqa: E402
 from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
 
 from naogait_jax.hypervolume import hypervolume_host  # noqa: E402
-from naogait_jax.nsga2 import NSGA2Config, nsga2_init, nsga2_run  # noqa: E402
+from naogait_jax.nsga2 import NSGA2Config, _step_impl, nsga2_init, nsga2_run  # noqa: E402
 from naogait_jax.problems import get_problem  # noqa: E402
 
 POP_SIZES = (100, 300, 1000, 3000, 10000, 30000, 100000)
 SLOW_CALL_S = 20.0  # a warm call slower than this is timed once only
+# Datasheet peaks (float32 without tensor cores, FMA as 2 flops; memory bandwidth) of the cards
+# the GPU records come from.
+PEAKS = {
+    "NVIDIA H100 80GB HBM3": {"flops": 67e12, "bytes_per_s": 3.35e12},
+    "NVIDIA H200": {"flops": 67e12, "bytes_per_s": 4.8e12},
+}
 
 
 def _pymoo_run(name: str, n_var: int, pop: int, gens: int, seed: int):
@@ -166,6 +181,84 @@ def time_per_generation(name: str, pop: int, gens: int, burn_in: int, repeat: in
     return rec
 
 
+def _xla_cost(fn, *args) -> dict:
+    """XLA's flops and bytes accessed of fn's optimised program for args' shapes on the default
+    device (a loop's body counted once)."""
+    ca = jax.jit(fn).lower(*args).compile().cost_analysis()
+    ca = ca[0] if isinstance(ca, list) else ca
+    return {"flops": float(ca.get("flops", 0.0)), "bytes": float(ca.get("bytes accessed", 0.0))}
+
+
+def generation_work(name: str, pop: int, fronts: int) -> dict:
+    """Flops and bytes of one generation at pop (hv off) whose sort peels `fronts` fronts.
+
+    XLA counts the sort's while loop once, so the generation is compiled with one front peeled a
+    loop iteration (the count with one peel) and with two (the difference: one peel); the
+    generation then costs the first plus (peels - 1) peels, peels being the fronts rounded up to
+    the library's sort_unroll (surplus peels of a loop iteration run too)."""
+    p = get_problem(name)
+    dt = jnp.result_type(float)
+    lo, up = jnp.asarray(p.lower, dt), jnp.asarray(p.upper, dt)
+    key = jax.random.key(0)
+    state = jax.eval_shape(lambda k: nsga2_init(k, p.fn, lo, up, pop, NSGA2Config()), key)
+    cost = {}
+    for unroll in (1, 2):
+        cfg = NSGA2Config(hv_backend="none", sort_unroll=unroll)
+        step = lambda k, s, cfg=cfg: _step_impl(k, s, p.fn, lo, up, cfg, None)
+        cost[unroll] = _xla_cost(step, key, state)
+    unroll = NSGA2Config().sort_unroll
+    peels = -(-fronts // unroll) * unroll
+    rows = pop + NSGA2Config().n_offspring(pop)
+    out = {"problem": name, "pop_size": pop, "rows_sorted": rows, "fronts": fronts, "peels": peels}
+    for k in ("flops", "bytes"):
+        peel = cost[2][k] - cost[1][k]
+        out[f"{k}_per_peel"] = peel
+        out[k] = cost[1][k] + (peels - 1) * peel
+    # The bit-packed domination relation, written once, read once to count and once a peel: the
+    # traffic the sort cannot avoid (the rest of a generation is O(rows) numbers).
+    out["relation_bytes"] = -(-rows // 32) * 4 * rows * (2 + peels)
+    return out
+
+
+def work_of(path: str) -> Path:
+    """Part 3 for a part-2 record: each row's generation work and its fraction of the peak."""
+    env = print_environment()
+    src = json.loads(Path(path).read_text())
+    kind = src["env"]["device_kind"]
+    peak = PEAKS.get(kind)
+    print(f"work of the generations in {path} ({kind}; peak {peak or 'not known'})")
+    rows = []
+    for r in src["scaling"]:
+        w = generation_work(r["problem"], r["pop_size"], r["fronts_rank_max_after_burn_in"] + 1)
+        t = r["ms_per_gen_after_burn_in"] * 1e-3
+        w["ms_per_gen_after_burn_in"] = r["ms_per_gen_after_burn_in"]
+        for k in ("flops", "bytes", "relation_bytes"):
+            w[f"{k}_per_s"] = w[k] / t
+        if peak:
+            w["fraction_of_peak_flops"] = w["flops_per_s"] / peak["flops"]
+            for k in ("bytes", "relation_bytes"):
+                w[f"fraction_of_peak_bandwidth_{k}"] = w[f"{k}_per_s"] / peak["bytes_per_s"]
+        rows.append(w)
+        frac = (
+            f" = {w['fraction_of_peak_flops']:.1%} / "
+            f"{w['fraction_of_peak_bandwidth_bytes']:.1%} / "
+            f"{w['fraction_of_peak_bandwidth_relation_bytes']:.1%} of the peaks"
+            if peak
+            else ""
+        )
+        print(
+            f"{w['problem']:6s} pop {w['pop_size']:6d}: {w['fronts']:3d} fronts, "
+            f"{w['flops'] / 1e9:8.3f} GFLOP, {w['bytes'] / 1e9:7.3f} GB accessed, relation "
+            f"{w['relation_bytes'] / 1e9:7.3f} GB; at {w['ms_per_gen_after_burn_in']:.3f} ms: "
+            f"{w['flops_per_s'] / 1e12:.2f} TFLOP/s, {w['bytes_per_s'] / 1e9:.0f} / "
+            f"{w['relation_bytes_per_s'] / 1e9:.0f} GB/s{frac}",
+            flush=True,
+        )
+    record = {"env": env, "source": str(path), "source_env": src["env"], "peak": peak}
+    record["work"] = rows
+    return write_record(f"{Path(path).stem}_work_{env['platform']}", record)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--max-pop", type=int, default=10000, help="largest population (GPU: 100000)")
@@ -178,7 +271,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--skip-compare", action="store_true", help="skip part 1")
     ap.add_argument("--problems", default="zdt1,dtlz2", help="comma-separated, both parts")
     ap.add_argument("--name", default=None, help="record name (default nsga2_<platform>)")
+    ap.add_argument("--work-of", metavar="RECORD", help="part 3 only, for this part-2 record")
     args = ap.parse_args(argv)
+    if args.work_of:
+        if not Path(args.work_of).is_file():
+            ap.error(f"--work-of: no such record {args.work_of}")
+        print(f"\nwrote {work_of(args.work_of)}")
+        return
 
     env = print_environment()
     try:

@@ -445,10 +445,12 @@ def _native_rollout(
 
 
 # --- MJX backend ---------------------------------------------------------------------------------
-# MuJoCo Warp's buffers per gait: a sole box on the floor plane makes at most 4 contacts
-# (CONTACT_SLOTS); the constraint rows are 4 per contact (pyramidal cone, condim 3), then at most
-# 13 more: one per limited joint (12) and the HipYawPitch tie; Warp drops what overflows.
-_WARP_CONTACTS_PER_GAIT = 2 * CONTACT_SLOTS
+# MuJoCo Warp's buffers per gait. Its box-plane collision makes a contact at every corner below
+# the plane, up to 8 a sole (native MuJoCo and MJX's JAX implementation keep the deepest 4): a sole
+# pressed in deeper than its 12 mm, as in falls, has more than 4. The constraint rows are 4 per
+# contact (pyramidal cone, condim 3), then at most 13 more: one per limited joint (12) and the
+# HipYawPitch tie. Warp drops what overflows (a fall's physics would then be wrong), and warns.
+_WARP_CONTACTS_PER_GAIT = 2 * 8
 _WARP_ROWS_PER_GAIT = 4 * _WARP_CONTACTS_PER_GAIT + 16
 
 
