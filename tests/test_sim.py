@@ -126,6 +126,29 @@ def test_warp_agrees_with_native(native) -> None:
     _assert_agrees_with_native(native[0], b)
 
 
+@pytest.mark.skipif(not sim.warp_available(), reason="needs warp-lang (MJX's MuJoCo Warp)")
+def test_warp_buffers_hold_both_soles_pressed_into_the_floor() -> None:
+    # MuJoCo Warp's box-plane collision makes a contact at every corner below the floor, where
+    # native MuJoCo keeps the deepest 4. Both soles sunk deeper than they are thick (as in falls)
+    # give Warp 16 contacts; their rows, with every joint limit on top, must fit the buffers that
+    # sim.mjx_data allots a gait, or Warp drops rows and the fall's physics is wrong.
+    from mujoco.mjx.third_party import mujoco_warp as mjw
+
+    m = sim.sim_model()
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    soles = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{p}_sole") for p in "lr"]
+    top = max(d.geom_xpos[g][2] + m.geom_size[g][2] for g in soles)
+    d.qpos[nm.root_qpos_index(m) + 2] -= top + 0.005
+    mujoco.mj_forward(m, d)
+    assert d.ncon == 8
+    dw = mjw.put_data(m, d, nconmax=64, njmax=256)
+    mjw.forward(mjw.put_model(m), dw)
+    nacon, nefc = int(dw.nacon.numpy()[0]), int(dw.nefc.numpy()[0])
+    assert nacon == 16 <= sim._WARP_CONTACTS_PER_GAIT
+    assert nefc + int(m.jnt_limited.sum()) <= sim._WARP_ROWS_PER_GAIT
+
+
 def test_warp_backend_asks_for_warp_lang(tmp_path, monkeypatch, capsys) -> None:
     from naogait_jax import verify
 
