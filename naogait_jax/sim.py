@@ -695,8 +695,8 @@ def default_backend() -> str:
     2 threads 42-49k physics steps/s at batch 1-256, MJX on the same CPU 3-10k (batch 1-64),
     so native wins there by 4-15x; MJX on one H100 reaches 2.6M steps/s at batch 8192.
     "warp" (MuJoCo Warp, replayed as one CUDA graph a step) reaches 4.4M there and simulates
-    1024 walks 1.3x faster, but is not picked: warp-lang is optional, its kernels compile for
-    about two minutes on a fresh machine, and it takes no sharded gaits (BENCHMARKS.md).
+    1024 walks 1.3x faster, but is not picked: warp-lang is optional, its kernels take about
+    80 s to compile on a fresh machine, and it takes no sharded gaits (BENCHMARKS.md).
     """
     return "native" if jax.default_backend() == "cpu" else "mjx"
 
