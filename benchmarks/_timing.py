@@ -138,6 +138,18 @@ def measure(call: Callable[[int], Any], *, warmup: int = 1, repeat: int = 5) -> 
     return Timing(statistics.median(samples), min(samples), samples, warmup, repeat)
 
 
+def xla_cost(stage: Any) -> dict[str, float]:
+    """XLA's cost analysis of a lowered or compiled program: flops, transcendentals and bytes
+    accessed (0 where a backend counts nothing; a loop's body is counted once)."""
+    ca = stage.cost_analysis()
+    ca = (ca[0] if isinstance(ca, list) else ca) or {}
+    return {
+        "flops": float(ca.get("flops", 0.0)),
+        "transcendentals": float(ca.get("transcendentals", 0.0)),
+        "bytes": float(ca.get("bytes accessed", 0.0)),
+    }
+
+
 def _jsonable(x: Any) -> Any:
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
+from _timing import aot_compile, measure, print_environment, write_record, xla_cost  # noqa: E402
 
 from naogait_jax import fused, reference, vecmath, xla_options  # noqa: E402
 from naogait_jax.objectives import _evaluate_batch, _evaluate_sharded, evaluate_one  # noqa: E402
@@ -47,16 +47,6 @@ def _population(n: int, seed: int = 0) -> np.ndarray:
 def _batch_fn(x):
     ev = _evaluate_batch.__wrapped__(GaitParams.from_array(x), DEFAULT_CONFIG)
     return ev.objectives, ev.violation
-
-
-def _cost(stage) -> dict:
-    ca = stage.cost_analysis()
-    ca = (ca[0] if isinstance(ca, list) else ca) or {}  # None where a backend counts nothing
-    return {
-        "flops": float(ca.get("flops", 0.0)),
-        "transcendentals": float(ca.get("transcendentals", 0.0)),
-        "bytes": float(ca.get("bytes accessed", 0.0)),
-    }
 
 
 @contextlib.contextmanager
@@ -97,7 +87,7 @@ def _work_per_gait() -> dict:
     with _traced_with(chain_unroll=True, vecmath_on=False, kernel=False):
         # Lowered for the CPU: some GPU backends count nothing before optimisation.
         x = jax.device_put(_population(1), jax.devices("cpu")[0])
-        cost = _cost(jax.jit(_batch_fn).lower(x))
+        cost = xla_cost(jax.jit(_batch_fn).lower(x))
     return {"flops": cost["flops"], "transcendentals": cost["transcendentals"]}
 
 
@@ -382,7 +372,7 @@ def main(argv=None) -> int:
         compiled, compile_s = done[batch] if args.threads > 1 else aot_compile(_batch_fn, x)
         t = measure(lambda i, x=x, c=compiled: c(x), warmup=1, repeat=args.repeat)
         rate = batch / t.median_s
-        cost = _cost(compiled)
+        cost = xla_cost(compiled)
         row = {
             "batch": batch,
             "compile_s": compile_s,

@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
+from _timing import aot_compile, measure, print_environment, write_record, xla_cost  # noqa: E402
 
 from naogait_jax.hypervolume import hypervolume_host  # noqa: E402
 from naogait_jax.nsga2 import NSGA2Config, _step_impl, nsga2_init, nsga2_run  # noqa: E402
@@ -181,14 +181,6 @@ def time_per_generation(name: str, pop: int, gens: int, burn_in: int, repeat: in
     return rec
 
 
-def _xla_cost(fn, *args) -> dict:
-    """XLA's flops and bytes accessed of fn's optimised program for args' shapes on the default
-    device (a loop's body counted once)."""
-    ca = jax.jit(fn).lower(*args).compile().cost_analysis()
-    ca = ca[0] if isinstance(ca, list) else ca
-    return {"flops": float(ca.get("flops", 0.0)), "bytes": float(ca.get("bytes accessed", 0.0))}
-
-
 def generation_work(name: str, pop: int, fronts: int) -> dict:
     """Flops and bytes of one generation at pop (hv off) whose sort peels `fronts` fronts.
 
@@ -205,7 +197,8 @@ def generation_work(name: str, pop: int, fronts: int) -> dict:
     for unroll in (1, 2):
         cfg = NSGA2Config(hv_backend="none", sort_unroll=unroll)
         step = lambda k, s, cfg=cfg: _step_impl(k, s, p.fn, lo, up, cfg, None)
-        cost[unroll] = _xla_cost(step, key, state)
+        # the optimised program for this machine's default device
+        cost[unroll] = xla_cost(jax.jit(step).lower(key, state).compile())
     unroll = NSGA2Config().sort_unroll
     peels = -(-fronts // unroll) * unroll
     rows = pop + NSGA2Config().n_offspring(pop)

@@ -56,7 +56,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from _timing import measure, print_environment, write_record  # noqa: E402
+from _timing import measure, print_environment, write_record, xla_cost  # noqa: E402
 
 from naogait_jax import xla_options  # noqa: E402
 
@@ -214,13 +214,7 @@ def grad_cost_ratio(p: Problem, X, compiled: dict, compile_s: dict, repeat: int)
     for name in ("forward", "value_and_grad"):
         c = compiled[name]
         t = measure(lambda i, c=c: c(X), warmup=2, repeat=repeat)
-        ca = c.cost_analysis()
-        ca = ca[0] if isinstance(ca, list) else ca
-        out[name] = {
-            "compile_s": compile_s[name],
-            **t.as_dict(),
-            "flops": float(ca.get("flops", 0.0)),
-        }
+        out[name] = {"compile_s": compile_s[name], **t.as_dict(), "flops": xla_cost(c)["flops"]}
     out["batch"] = p.pop
     out["ratio"] = out["value_and_grad"]["median_s"] / out["forward"]["median_s"]
     out["flops_ratio"] = out["value_and_grad"]["flops"] / max(out["forward"]["flops"], 1.0)

@@ -34,7 +34,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
+from _timing import aot_compile, measure, print_environment, write_record, xla_cost  # noqa: E402
 
 from naogait_jax import model as nm  # noqa: E402
 from naogait_jax.sim import WARP_GRAPH_MODES, sim_model  # noqa: E402
@@ -202,9 +202,7 @@ def step_flops(m: mujoco.MjModel, newton_iterations: int) -> float:
             mock.patch.object(solver.jax.lax, "while_loop", fixed),
         ):
             # a fresh function: jit's trace cache would hand back the first count
-            ca = jax.jit(lambda mx, d: mjx.step(mx, d)).lower(mx, d).cost_analysis()
-    ca = ca[0] if isinstance(ca, list) else ca
-    return float(ca["flops"])
+            return xla_cost(jax.jit(lambda mx, d: mjx.step(mx, d)).lower(mx, d))["flops"]
 
 
 def bench_work(m: mujoco.MjModel) -> dict:

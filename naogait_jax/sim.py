@@ -450,7 +450,8 @@ def _native_rollout(
 # pressed in deeper than its 12 mm, as in falls, has more than 4. The constraint rows are 4 per
 # contact (pyramidal cone, condim 3), then at most 13 more: one per limited joint (12) and the
 # HipYawPitch tie. Warp drops what overflows (a fall's physics would then be wrong), and warns.
-_WARP_CONTACTS_PER_GAIT = 2 * 8
+_WARP_CONTACTS_PER_SOLE = 8  # a box's corners
+_WARP_CONTACTS_PER_GAIT = 2 * _WARP_CONTACTS_PER_SOLE
 _WARP_ROWS_PER_GAIT = 4 * _WARP_CONTACTS_PER_GAIT + 16
 
 
