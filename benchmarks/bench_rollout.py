@@ -18,6 +18,7 @@ steps/s = batch x nstep / median wall time. Run:
       model file's) [--impl jax warp] [--warp-graph-mode WARP_STAGED WARP]
       [--unroll 4 --xla-graph-min-size 1]   (MJX's own testspeed's settings)
       [--work]   (XLA's flops of a step, the solver's loops unrolled)
+      [--simulate N]   (sim.simulate end to end; Warp in each --warp-graph-mode)
 Writes benchmarks/results/<--name, default rollout_<platform>>.json.
 """
 
@@ -129,10 +130,18 @@ def bench_mjx(
     }
 
 
-def bench_simulate(n: int, on_gpu: bool, impls: list[str]) -> list[dict]:
+def _max_finite_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest |a - b| where both are finite (a fallen gait's speed is NaN)."""
+    d = np.abs(a - b)[np.isfinite(a) & np.isfinite(b)]
+    return float(d.max()) if d.size else 0.0
+
+
+def bench_simulate(n: int, on_gpu: bool, impls: list[str], graph_modes: list[str]) -> list[dict]:
     """Wall time of sim.simulate() for n random in-bounds gaits (10 steady steps) with MJX on a GPU
-    (each of `impls`: "jax" is backend "mjx", "warp" backend "warp"), native on a CPU: the first
-    call (plan and MJX compilation included) and a second, warm one."""
+    (each of `impls`: "jax" is backend "mjx", "warp" backend "warp" in each of `graph_modes`),
+    native on a CPU: the first call (plan and MJX compilation included) and a second, warm one.
+    Each Warp graph mode's metrics are compared with the first one's (they run the same kernels).
+    """
     from naogait_jax.params import PARAM_BOUNDS, GaitParams
     from naogait_jax.sim import simulate
 
@@ -140,25 +149,46 @@ def bench_simulate(n: int, on_gpu: bool, impls: list[str]) -> list[dict]:
     x = lo + (hi - lo) * np.random.default_rng(0).random((n, 6))
     p = GaitParams(*x.T)
     out = []
-    backends = [{"jax": "mjx"}.get(i, i) for i in impls] if on_gpu else ["native"]
-    for backend in backends:
+    runs = [("native", None)]
+    if on_gpu:
+        runs = [
+            (backend, mode)
+            for backend in ({"jax": "mjx"}.get(i, i) for i in impls)
+            for mode in (graph_modes if backend == "warp" else [None])
+        ]
+    first_warp = first_mode = None
+    for backend, mode in runs:
         times = []
+        kw = {} if mode is None else {"warp_graph_mode": mode}
         for _ in range(2):
             t0 = time.perf_counter()
-            m = simulate(p, backend=backend)
+            m = simulate(p, backend=backend, **kw)
             times.append(time.perf_counter() - t0)
         r = {
             "backend": backend,
+            "warp_graph_mode": mode,
             "n_gaits": n,
             "first_s": times[0],
             "warm_s": times[1],
             "gaits_per_s": n / times[1],
             "fell": int(m.fell.sum()),
         }
+        if backend == "warp":
+            if first_warp is None:
+                first_warp, first_mode = m, mode
+            else:
+                r[f"against_{first_mode}"] = {
+                    "same_fell": int((m.fell == first_warp.fell).sum()),
+                    **{
+                        f"max_abs_diff_{k}": _max_finite_diff(getattr(m, k), getattr(first_warp, k))
+                        for k in ("forward_speed", "cop_rmse", "energy")
+                    },
+                }
         out.append(r)
         print(
-            f"simulate {backend:6s} {n} gaits: first {times[0]:.1f} s, warm {times[1]:.1f} s "
-            f"({r['gaits_per_s']:.1f} gaits/s; {r['fell']} fell)"
+            f"simulate {backend:6s} {mode or '':12s} {n} gaits: first {times[0]:.1f} s, warm "
+            f"{times[1]:.1f} s ({r['gaits_per_s']:.1f} gaits/s; {r['fell']} fell)"
+            + "".join(f"; {k}: {v}" for k, v in r.items() if k.startswith("against_"))
         )
     return out
 
@@ -348,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{w['flops_at_max_iterations']:,.0f} with all {m.opt.iterations} iterations"
         )
     if args.simulate:
-        record["simulate"] = bench_simulate(args.simulate, on_gpu, args.impl)
+        record["simulate"] = bench_simulate(args.simulate, on_gpu, args.impl, args.warp_graph_mode)
         write_record(name, record, out_dir)
     path = write_record(name, record, out_dir)
     print(f"wrote {path}")

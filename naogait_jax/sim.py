@@ -459,7 +459,7 @@ _WARP_MISSING = (
     "backend 'warp' needs NVIDIA's warp-lang (pip install 'naogait_jax[warp]'); "
     "backend 'mjx' runs without it"
 )
-WARP_GRAPH_MODES = ("WARP_STAGED", "WARP", "WARP_STAGED_EX", "NONE")
+WARP_GRAPH_MODES = ("WARP_STAGED", "WARP", "JAX", "WARP_STAGED_EX", "NONE")
 
 
 def warp_available() -> bool:
@@ -469,6 +469,32 @@ def warp_available() -> bool:
     except ImportError:
         return False
     return bool(WARP_INSTALLED)
+
+
+# MJX 4.2's Warp step hands MuJoCo Warp's bitmasks of the model's sensor types to its FFI call as
+# JAX int32 scalars, which overflow (a traceback) for types from 31 on: this model's contact
+# sensors are type 42. MuJoCo Warp reads the masks only for the types below, so the bits of the
+# other high types carry nothing and are cleared; a model with one of these high types is refused.
+_WARP_SENSOR_MASKS = ("sensor_plain_types", "sensor_maybe_plain_types")
+_WARP_READS_HIGH_SENSOR_TYPES = ("FRAMELINACC", "FRAMEANGACC", "SUBTREELINVEL", "SUBTREEANGMOM",
+                                 "E_POTENTIAL", "E_KINETIC", "TACTILE")  # fmt: skip
+
+
+def _warp_int32_sensor_masks(mx):
+    """mx with its Warp sensor-type bitmasks fitting int32 (see _WARP_SENSOR_MASKS)."""
+    low = (1 << 31) - 1
+    masks = {k: getattr(mx._impl, k, 0) for k in _WARP_SENSOR_MASKS}
+    if all(0 <= v <= low for v in masks.values()):
+        return mx
+    read = sum(
+        1 << int(getattr(mujoco.mjtSensor, f"mjSENS_{t}")) for t in _WARP_READS_HIGH_SENSOR_TYPES
+    )
+    if any(v & read & ~low for v in masks.values()):
+        raise ValueError(
+            "MJX's Warp step cannot take this model's sensor types (one of "
+            f"{_WARP_READS_HIGH_SENSOR_TYPES} overflows its int32 bitmask); use backend 'mjx'"
+        )
+    return mx.replace(_impl=mx._impl.replace(**{k: v & low for k, v in masks.items()}))
 
 
 def mjx_model(m: mujoco.MjModel, impl: str = "jax", graph_mode: str | None = None, device=None):
@@ -493,11 +519,11 @@ def mjx_model(m: mujoco.MjModel, impl: str = "jax", graph_mode: str | None = Non
     if graph_mode not in WARP_GRAPH_MODES:
         raise ValueError(f"graph_mode must be one of {WARP_GRAPH_MODES}, got {graph_mode!r}")
     if (device or jax.devices()[0]).platform == "cpu":
-        return mjx.put_model(m, device=device, impl="warp")
+        return _warp_int32_sensor_masks(mjx.put_model(m, device=device, impl="warp"))
     from mujoco.mjx.warp import types as warp_types
 
     mode = getattr(warp_types.GraphMode, graph_mode)
-    return mjx.put_model(m, device=device, impl="warp", graph_mode=mode)
+    return _warp_int32_sensor_masks(mjx.put_model(m, device=device, impl="warp", graph_mode=mode))
 
 
 def mjx_data(m: mujoco.MjModel, mx, n: int):
@@ -513,15 +539,29 @@ def mjx_data(m: mujoco.MjModel, mx, n: int):
 
 
 @functools.lru_cache(maxsize=8)
-def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False, impl: str = "jax"):
+def _mjx_fn(
+    m: mujoco.MjModel,
+    nsub: int,
+    linear: bool,
+    with_qpos: bool = False,
+    impl: str = "jax",
+    graph_mode: str | None = None,
+):
     """jit(vmap(one-gait rollout)) for this model (compiled once per batch shape).
 
     impl: MJX's implementation, "jax" (MJX's own JAX code) or "warp" (MuJoCo Warp's kernels,
     called from JAX; float32, its buffers sized for the batch at trace time).
+    graph_mode: Warp's on a GPU (`mjx_model`). With "WARP" and "JAX" XLA's command buffers
+    capture the loop's body (CUDA graphs of XLA's); with "WARP", whose own graphs are keyed on
+    buffer addresses, a tick's substeps are also unrolled, as MJX's own testspeed unrolls its
+    steps, so that the addresses repeat from tick to tick.
     """
     from mujoco import mjx
 
-    mx = mjx_model(m, impl)
+    mx = mjx_model(m, impl, graph_mode)
+    on_gpu = impl == "warp" and jax.devices()[0].platform != "cpu"
+    xla_graphs = on_gpu and graph_mode in ("WARP", "JAX")
+    address_keyed = on_gpu and graph_mode == "WARP"
     lay = _layout(m)
     act = nm.actuator_indices(m)
     sagittal = np.zeros(12, bool)
@@ -559,7 +599,10 @@ def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False,
         def tick(carry, u01):
             d, acc = carry
             (d, acc, _, _), _ = jax.lax.scan(
-                substep, (d, acc, u01[0], u01[1]), jnp.asarray(frac, dtype)
+                substep,
+                (d, acc, u01[0], u01[1]),
+                jnp.asarray(frac, dtype),
+                unroll=nsub if address_keyed else 1,
             )
             return (d, acc), _observe(jnp, d.qpos, d.sensordata, lay, with_qpos)
 
@@ -571,7 +614,8 @@ def _mjx_fn(m: mujoco.MjModel, nsub: int, linear: bool, with_qpos: bool = False,
         one_n = functools.partial(one, n=qpos0.shape[0])
         return jax.vmap(one_n)(qpos0, ctrl, steady)
 
-    return jax.jit(batch)
+    options = {"xla_gpu_graph_min_graph_size": 1} if xla_graphs else None
+    return jax.jit(batch, compiler_options=options)
 
 
 def _mjx_rollout(
@@ -584,10 +628,11 @@ def _mjx_rollout(
     with_qpos: bool = False,
     sharding=None,
     impl: str = "jax",
+    graph_mode: str | None = None,
 ) -> tuple[dict, dict]:
     x64 = jax.config.jax_enable_x64 and impl == "jax"  # Warp computes in float32 only
     dtype = jnp.float64 if x64 else jnp.float32
-    fn = _mjx_fn(m, nsub, linear, with_qpos, impl)
+    fn = _mjx_fn(m, nsub, linear, with_qpos, impl, graph_mode)
     args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady))
     if sharding is not None:
         # Each device rolls out its own gaits (the vmapped rollout partitions along the batch).
@@ -719,6 +764,7 @@ def simulate(
     nthread: int = 2,
     return_trace: bool = False,
     record_qpos: bool = False,
+    warp_graph_mode: str | None = None,
 ) -> SimMetrics | tuple[SimMetrics, SimTrace]:
     """Simulate the whole walk (start, steady steps, stop) of every gait in MuJoCo.
 
@@ -741,6 +787,8 @@ def simulate(
       nthread: threads of the native backend.
       return_trace: also return the per-tick `SimTrace`.
       record_qpos: keep the whole MuJoCo qpos of every tick in the trace (for rendering).
+      warp_graph_mode: how backend "warp" launches its step on a GPU, one of WARP_GRAPH_MODES
+        (default "WARP_STAGED"; see `mjx_model`).
 
     Returns:
       SimMetrics of (N,) arrays, or (SimMetrics, SimTrace) with return_trace (numpy, on the
@@ -763,6 +811,13 @@ def simulate(
                 "backend 'warp' rolls out on one device: pass gaits that are not sharded, "
                 "or use backend 'mjx'"
             )
+    if warp_graph_mode is not None and (
+        backend != "warp" or warp_graph_mode not in WARP_GRAPH_MODES
+    ):
+        raise ValueError(
+            f"warp_graph_mode is for backend 'warp', one of {WARP_GRAPH_MODES}; "
+            f"got {warp_graph_mode!r} with backend {backend!r}"
+        )
     if interpolation not in ("hold", "linear"):
         raise ValueError(f"interpolation must be 'hold' or 'linear', got {interpolation!r}")
     config = sim_config(config, steady_steps)
@@ -782,7 +837,7 @@ def simulate(
     else:
         impl = "warp" if backend == "warp" else "jax"
         obs, acc = _mjx_rollout(
-            m, qpos0, ref.q, nsub, linear, ref.steady, record_qpos, sharding, impl
+            m, qpos0, ref.q, nsub, linear, ref.steady, record_qpos, sharding, impl, warp_graph_mode
         )
     obs0 = _initial_obs(m, qpos0, ref.q[:, 0], record_qpos)
     obs = {k: np.concatenate([obs0[k][:, None], v], axis=1) for k, v in obs.items()}

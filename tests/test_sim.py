@@ -171,7 +171,7 @@ def test_mjx_model_picks_warp_graph_mode(monkeypatch) -> None:
 
     seen = []
     monkeypatch.setattr(sim, "warp_available", lambda: True)
-    monkeypatch.setattr(mjx, "put_model", lambda m, **kw: seen.append(kw))
+    monkeypatch.setattr(mjx, "put_model", lambda m, **kw: seen.append(kw) or SimpleNamespace())
     modes = SimpleNamespace(**{g: g.lower() for g in sim.WARP_GRAPH_MODES})
     monkeypatch.setattr(warp_types, "GraphMode", modes)
     m = sim.sim_model()
@@ -189,6 +189,32 @@ def test_mjx_model_picks_warp_graph_mode(monkeypatch) -> None:
         sim.mjx_model(m, "warp", device=gpu)
 
 
+def test_warp_sensor_masks_fit_int32() -> None:
+    """MJX 4.2's Warp step passes its sensor-type bitmasks as int32: the contact sensors' bit
+    (type 42, which MuJoCo Warp never reads) is cleared, a high type it reads is refused, and
+    masks that fit are left alone."""
+    import dataclasses
+
+    @dataclasses.dataclass(frozen=True)
+    class Stub:
+        sensor_plain_types: int = 0
+        sensor_maybe_plain_types: int = 0
+        _impl: object = None
+
+        def replace(self, **kw):
+            return dataclasses.replace(self, **kw)
+
+    contact, frc = int(mujoco.mjtSensor.mjSENS_CONTACT), int(mujoco.mjtSensor.mjSENS_ACTUATORFRC)
+    mask = (1 << contact) | (1 << frc)
+    fixed = sim._warp_int32_sensor_masks(Stub(_impl=Stub(mask, mask)))._impl
+    assert fixed.sensor_plain_types == fixed.sensor_maybe_plain_types == 1 << frc
+    fits = Stub(_impl=Stub(1 << frc, 0))
+    assert sim._warp_int32_sensor_masks(fits) is fits
+    epot = 1 << int(mujoco.mjtSensor.mjSENS_E_POTENTIAL)
+    with pytest.raises(ValueError, match="backend 'mjx'"):
+        sim._warp_int32_sensor_masks(Stub(_impl=Stub(0, epot | mask)))
+
+
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="backend"):
         sim.simulate(_params(), SHORT, backend="gpu-please")
@@ -196,6 +222,10 @@ def test_bad_arguments() -> None:
         sim.simulate(_params(), SHORT, interpolation="cubic")
     with pytest.raises(ValueError, match="whole number"):
         sim.simulate(_params(), SHORT, control_rate=33.0)
+    with pytest.raises(ValueError, match="warp_graph_mode"):
+        sim.simulate(_params(), SHORT, backend="native", warp_graph_mode="WARP")
+    with pytest.raises(ValueError, match="warp_graph_mode"):
+        sim.simulate(_params(), SHORT, backend="mjx", warp_graph_mode="WARP")
 
 
 def test_sim_config() -> None:
