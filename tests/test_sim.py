@@ -171,7 +171,9 @@ def test_mjx_model_picks_warp_graph_mode(monkeypatch) -> None:
 
     seen = []
     monkeypatch.setattr(sim, "warp_available", lambda: True)
-    monkeypatch.setattr(mjx, "put_model", lambda m, **kw: seen.append(kw) or SimpleNamespace())
+    monkeypatch.setattr(
+        mjx, "put_model", lambda m, **kw: seen.append(kw) or SimpleNamespace(_impl=None)
+    )
     modes = SimpleNamespace(**{g: g.lower() for g in sim.WARP_GRAPH_MODES})
     monkeypatch.setattr(warp_types, "GraphMode", modes)
     m = sim.sim_model()
