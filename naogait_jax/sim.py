@@ -506,7 +506,8 @@ def mjx_model(m: mujoco.MjModel, impl: str = "jax", graph_mode: str | None = Non
     staging buffers, and that graph is replayed at every step. MJX's own default, "WARP", keys
     its graphs on the buffers' addresses, which in a scan of steps do not repeat within its
     cache of 32, so it captures anew and launches about 117 kernels from Python at every step
-    (BENCHMARKS.md measures both).
+    (BENCHMARKS.md measures both). "JAX" leaves the capture to XLA: the step's kernels become
+    part of XLA's own CUDA graph of the loop body, which the rollout (`_mjx_fn`) asks for.
     On a CPU Warp takes MJX's choice (JAX's, the only one there).
     """
     from mujoco import mjx
