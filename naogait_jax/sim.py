@@ -473,8 +473,8 @@ def warp_available() -> bool:
 
 # MJX 4.2's Warp step hands MuJoCo Warp's bitmasks of the model's sensor types to its FFI call as
 # JAX int32 scalars, which overflow (a traceback) for types from 31 on: this model's contact
-# sensors are type 42. MuJoCo Warp reads the masks only for the types below, so the bits of the
-# other high types carry nothing and are cleared; a model with one of these high types is refused.
+# sensors are type 42. Of the types from 31 on, MuJoCo Warp tests the masks' bits only for those
+# below, so the other high bits carry nothing and are cleared; a model with one of these is refused.
 _WARP_SENSOR_MASKS = ("sensor_plain_types", "sensor_maybe_plain_types")
 _WARP_READS_HIGH_SENSOR_TYPES = ("FRAMELINACC", "FRAMEANGACC", "SUBTREELINVEL", "SUBTREEANGMOM",
                                  "E_POTENTIAL", "E_KINETIC", "TACTILE")  # fmt: skip
