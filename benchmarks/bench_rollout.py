@@ -130,18 +130,14 @@ def bench_mjx(
     }
 
 
-def _max_finite_diff(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest |a - b| where both are finite (a fallen gait's speed is NaN)."""
-    d = np.abs(a - b)[np.isfinite(a) & np.isfinite(b)]
-    return float(d.max()) if d.size else 0.0
-
-
 def bench_simulate(n: int, on_gpu: bool, impls: list[str], graph_modes: list[str]) -> list[dict]:
     """Wall time of sim.simulate() for n random in-bounds gaits (10 steady steps) with MJX on a GPU
     (each of `impls`: "jax" is backend "mjx", "warp" backend "warp" in each of `graph_modes`),
     native on a CPU: the first call (plan and MJX compilation included) and a second, warm one.
     Each Warp graph mode's metrics are compared with the first one's (they run the same kernels).
     """
+    from bench_solver import compare
+
     from naogait_jax.params import PARAM_BOUNDS, GaitParams
     from naogait_jax.sim import simulate
 
@@ -159,10 +155,9 @@ def bench_simulate(n: int, on_gpu: bool, impls: list[str], graph_modes: list[str
     first_warp = first_mode = None
     for backend, mode in runs:
         times = []
-        kw = {} if mode is None else {"warp_graph_mode": mode}
         for _ in range(2):
             t0 = time.perf_counter()
-            m = simulate(p, backend=backend, **kw)
+            m = simulate(p, backend=backend, warp_graph_mode=mode)
             times.append(time.perf_counter() - t0)
         r = {
             "backend": backend,
@@ -177,18 +172,18 @@ def bench_simulate(n: int, on_gpu: bool, impls: list[str], graph_modes: list[str
             if first_warp is None:
                 first_warp, first_mode = m, mode
             else:
-                r[f"against_{first_mode}"] = {
-                    "same_fell": int((m.fell == first_warp.fell).sum()),
-                    **{
-                        f"max_abs_diff_{k}": _max_finite_diff(getattr(m, k), getattr(first_warp, k))
-                        for k in ("forward_speed", "cop_rmse", "energy")
-                    },
-                }
+                r[f"against_{first_mode}"] = compare(m, first_warp)
         out.append(r)
         print(
             f"simulate {backend:6s} {mode or '':12s} {n} gaits: first {times[0]:.1f} s, warm "
             f"{times[1]:.1f} s ({r['gaits_per_s']:.1f} gaits/s; {r['fell']} fell)"
-            + "".join(f"; {k}: {v}" for k, v in r.items() if k.startswith("against_"))
+            + "".join(
+                f"; against {first_mode}: fall verdict differs in {c['fall_verdict_differs']}, "
+                f"largest differences {c['forward_speed']['max_abs']:.2g} m/s, "
+                f"{c['cop_rmse']['max_abs']:.2g} m, {c['energy']['max_abs']:.2g} J"
+                for k, c in r.items()
+                if k.startswith("against_")
+            )
         )
     return out
 

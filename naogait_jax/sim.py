@@ -519,12 +519,12 @@ def mjx_model(m: mujoco.MjModel, impl: str = "jax", graph_mode: str | None = Non
     graph_mode = graph_mode or WARP_GRAPH_MODES[0]
     if graph_mode not in WARP_GRAPH_MODES:
         raise ValueError(f"graph_mode must be one of {WARP_GRAPH_MODES}, got {graph_mode!r}")
-    if (device or jax.devices()[0]).platform == "cpu":
-        return _warp_int32_sensor_masks(mjx.put_model(m, device=device, impl="warp"))
-    from mujoco.mjx.warp import types as warp_types
+    kw = {}
+    if (device or jax.devices()[0]).platform != "cpu":
+        from mujoco.mjx.warp import types as warp_types
 
-    mode = getattr(warp_types.GraphMode, graph_mode)
-    return _warp_int32_sensor_masks(mjx.put_model(m, device=device, impl="warp", graph_mode=mode))
+        kw["graph_mode"] = getattr(warp_types.GraphMode, graph_mode)
+    return _warp_int32_sensor_masks(mjx.put_model(m, device=device, impl="warp", **kw))
 
 
 def mjx_data(m: mujoco.MjModel, mx, n: int):
