@@ -54,14 +54,29 @@ class Timing(NamedTuple):
 
 
 def _cpu_model() -> str:
+    """The CPU's name, with its family, model and widest vector ISA where /proc/cpuinfo gives
+    them: virtual machines often name only the vendor ("AMD EPYC"), and the generation sets the
+    float32 peak that BENCHMARKS.md divides by."""
+    fields: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
+                if not line.strip():
+                    break  # the first processor's block is enough
+                key, _, value = line.partition(":")
+                fields[key.strip()] = value.strip()
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    name = fields.get("model name") or platform.processor() or platform.machine()
+    flags = set((fields.get("flags") or fields.get("Features", "")).split())  # x86 or Arm
+    simd = next((f for f in ("avx512f", "avx2", "avx", "sse4_2", "asimd") if f in flags), None)
+    detail = (
+        [f"family {fields['cpu family']}, model {fields['model']}"]
+        if "cpu family" in fields
+        else []
+    )
+    detail += [simd] if simd else []
+    return f"{name} ({'; '.join(detail)})" if detail else name
 
 
 def environment() -> dict[str, Any]:
@@ -91,7 +106,7 @@ def print_environment(env: dict[str, Any] | None = None) -> dict[str, Any]:
     print(
         f"device: {env['device_kind']} ({env['platform']} x{env['device_count']}) | "
         f"jax {env['jax']} jaxlib {env['jaxlib']} numpy {env['numpy']} "
-        f"python {env['python']} | cpu: {env['cpu']} ({env['cpu_count']} cores)"
+        f"python {env['python']} | cpu: {env['cpu']}, {env['cpu_count']} cores"
     )
     return env
 
