@@ -70,12 +70,9 @@ def _cpu_model() -> str:
     name = fields.get("model name") or platform.processor() or platform.machine()
     flags = set((fields.get("flags") or fields.get("Features", "")).split())  # x86 or Arm
     simd = next((f for f in ("avx512f", "avx2", "avx", "sse4_2", "asimd") if f in flags), None)
-    detail = (
-        [f"family {fields['cpu family']}, model {fields['model']}"]
-        if "cpu family" in fields
-        else []
-    )
-    detail += [simd] if simd else []
+    detail = [simd] if simd else []
+    if "cpu family" in fields:
+        detail.insert(0, f"family {fields['cpu family']}, model {fields.get('model', '?')}")
     return f"{name} ({'; '.join(detail)})" if detail else name
 
 

@@ -168,22 +168,22 @@ def bench_simulate(n: int, on_gpu: bool, impls: list[str], graph_modes: list[str
             "gaits_per_s": n / times[1],
             "fell": int(m.fell.sum()),
         }
+        against = ""
         if backend == "warp":
             if first_warp is None:
                 first_warp, first_mode = m, mode
             else:
-                r[f"against_{first_mode}"] = compare(m, first_warp)
+                c = r[f"against_{first_mode}"] = compare(m, first_warp)
+                against = (
+                    f"; against {first_mode}: fall verdict differs in "
+                    f"{c['fall_verdict_differs']}, largest differences "
+                    f"{c['forward_speed']['max_abs']:.2g} m/s, {c['cop_rmse']['max_abs']:.2g} m, "
+                    f"{c['energy']['max_abs']:.2g} J"
+                )
         out.append(r)
         print(
             f"simulate {backend:6s} {mode or '':12s} {n} gaits: first {times[0]:.1f} s, warm "
-            f"{times[1]:.1f} s ({r['gaits_per_s']:.1f} gaits/s; {r['fell']} fell)"
-            + "".join(
-                f"; against {first_mode}: fall verdict differs in {c['fall_verdict_differs']}, "
-                f"largest differences {c['forward_speed']['max_abs']:.2g} m/s, "
-                f"{c['cop_rmse']['max_abs']:.2g} m, {c['energy']['max_abs']:.2g} J"
-                for k, c in r.items()
-                if k.startswith("against_")
-            )
+            f"{times[1]:.1f} s ({r['gaits_per_s']:.1f} gaits/s; {r['fell']} fell){against}"
         )
     return out
 
