@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 
 from naogait_jax import model as nm
-from naogait_jax import robot, xla_options
+from naogait_jax import robot, servo, xla_options
 from naogait_jax import sharding as shd
 from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams
 from naogait_jax.plan import plan_at
@@ -51,6 +51,10 @@ PLAN_RANGE_TOL = 1e-3  # [rad] a target further outside the joint range (clipped
 _SOLE_OFFSET = np.stack([robot.sole_center(s)[:2] for s in robot.SIDES])  # (2, 2) ankle -> sole
 NATIVE_CHUNK_BYTES = 256 * 2**20  # host memory for one chunk of native rollout output
 DEFAULT_STEADY_STEPS = 10
+# The "walks" verdict (SimMetrics.walks): a gait walks as planned when it does not fall and ...
+WALK_SPEED_TOL = 0.10  # ... its steady forward speed is within 10% of the planned H / T,
+WALK_SWING_LOAD = 0.05  # ... the planned swing sole carries at most 5% of the weight on average,
+WALK_NET_SLIP = 0.010  # [m] ... and the stance soles creep at most 10 mm a step (net).
 
 
 class SimMetrics(NamedTuple):
@@ -79,6 +83,15 @@ class SimMetrics(NamedTuple):
     energy_per_step [J]: the same over the six sagittal joints and the steady steps, divided by
       their number: the simulated counterpart of the planner's objective E.
     max_tilt [rad]: largest torso tilt from upright before any fall (the whole rollout if fell).
+    speed_ratio: forward_speed / planned_speed (NaN if it fell before the steady phase ended or
+      plans no speed).
+    swing_load: mean normal force on the planned swing sole over the ticks of planned single
+      support in the steady steps (before any fall), over the body weight (NaN if none).
+    net_slip [m per step]: each stance phase's net horizontal displacement of its sole (start to
+      end of the phase, before any fall), summed over both soles and divided by the planned
+      number of steps (swings).
+    walks: bool, the verdict: not flagged, not fallen, |speed_ratio - 1| <= WALK_SPEED_TOL,
+      swing_load <= WALK_SWING_LOAD and net_slip <= WALK_NET_SLIP.
     """
 
     fell: np.ndarray
@@ -94,6 +107,10 @@ class SimMetrics(NamedTuple):
     energy: np.ndarray
     energy_per_step: np.ndarray
     max_tilt: np.ndarray
+    speed_ratio: np.ndarray
+    swing_load: np.ndarray
+    net_slip: np.ndarray
+    walks: np.ndarray
 
 
 class SimTrace(NamedTuple):
@@ -267,7 +284,7 @@ def _plan_fn(config: GaitConfig):
 
     def one(p: GaitParams, times: jnp.ndarray):
         s = plan_at(p, times, config)
-        return s.q, s.hip, s.ankles, s.zmp, s.contact, s.out_of_reach
+        return s.q, s.qd, s.tau, s.hip, s.ankles, s.zmp, s.contact, s.out_of_reach
 
     return xla_options.jit(jax.vmap(one, in_axes=(0, None)))
 
@@ -303,7 +320,8 @@ class _Reference(NamedTuple):
     """The planned walks on the control grid (host NumPy, float64)."""
 
     t: np.ndarray  # (K+1,)
-    q: np.ndarray  # (N, K+1, 12)
+    q: np.ndarray  # (N, K+1, 12) planned joint angles (clipped to the ranges)
+    ctrl: np.ndarray  # (N, K+1, 12) the servo commands (`servo.commands`, clipped to ctrlrange)
     hip: np.ndarray  # (N, K+1, 3)
     sole: np.ndarray  # (N, K+1, 2, 2) planned left, right sole centres xy
     zmp: np.ndarray  # (N, K+1, 2)
@@ -315,7 +333,12 @@ class _Reference(NamedTuple):
 
 
 def _reference(
-    params: GaitParams, config: GaitConfig, rate: float, settle_time: float, m: mujoco.MjModel
+    params: GaitParams,
+    config: GaitConfig,
+    rate: float,
+    settle_time: float,
+    m: mujoco.MjModel,
+    controller: str = "feedforward",
 ) -> _Reference:
     p = _batch_params(params)
     starts, t_end = (np.asarray(a, float) for a in _timeline_fn(config)(p))
@@ -323,10 +346,10 @@ def _reference(
     # One common grid: the longest walk plus settle_time; shorter walks hold their final pose.
     n_ticks = int(math.ceil((float(np.max(t_end)) + settle_time) * rate - 1e-9))
     t = np.arange(n_ticks + 1) / rate
-    q, hip, ankles, zmp, contact, miss = (
-        np.asarray(a) for a in _plan_fn(config)(p, jnp.asarray(t, p.T.dtype))
+    q, qd, tau, hip, ankles, zmp, contact, miss = (
+        np.asarray(a, float) for a in _plan_fn(config)(p, jnp.asarray(t, p.T.dtype))
     )
-    q = q.astype(float)
+    contact = contact.astype(bool)
     act = nm.actuator_indices(m)
     lo, hi = m.actuator_ctrlrange[act, 0], m.actuator_ctrlrange[act, 1]
     finite = np.all(np.isfinite(q), axis=(1, 2))
@@ -335,14 +358,20 @@ def _reference(
     q = np.where(np.isfinite(q), q, 0.0)
     q = np.clip(q, lo, hi)  # what the actuators would do anyway (ctrllimited)
     q[..., 6] = q[..., 0]  # one motor drives both HipYawPitch joints: equal commands
+    # The servos' load is fed forward with the gains the model file gives them (what the
+    # commands assume), whatever kp_scale makes of the simulated servos.
+    finite_plan = lambda a: np.where(np.isfinite(a), a, 0.0)
+    ctrl = servo.commands(q, finite_plan(qd), finite_plan(tau), controller)
+    ctrl = np.clip(ctrl, lo, hi)
     T = np.maximum(np.asarray(p.T, float), 0.05)
     return _Reference(
         t=t,
         q=q,
-        hip=hip.astype(float),
-        sole=ankles[..., :2].astype(float) + _SOLE_OFFSET,
-        zmp=zmp.astype(float),
-        contact=contact.astype(bool),
+        ctrl=ctrl,
+        hip=hip,
+        sole=ankles[..., :2] + _SOLE_OFFSET,
+        zmp=zmp,
+        contact=contact,
         flagged=flagged,
         steady=np.stack([starts[:, 1], starts[:, n]], axis=1),
         t_end=t_end,
@@ -644,6 +673,35 @@ def _mjx_rollout(
 
 
 # --- metrics (shared by both backends) -----------------------------------------------------------
+def _swing_load(ref: _Reference, force: np.ndarray, alive: np.ndarray, config: GaitConfig):
+    """(N,) mean normal force on the planned swing sole over the steady single-support ticks
+    before any fall, over the body weight (NaN where there is no such tick)."""
+    t = ref.t[None, :]
+    single = (ref.contact.sum(-1) == 1) & alive  # (N, K+1)
+    single &= (t >= ref.steady[:, :1]) & (t < ref.steady[:, 1:])
+    swing = np.sum(np.where(ref.contact, 0.0, force), axis=-1)  # (N, K+1) [N]
+    cnt = single.sum(axis=1)
+    mean = np.where(single, swing, 0.0).sum(axis=1) / np.maximum(cnt, 1)
+    return np.where(cnt > 0, mean / (robot.TOTAL_MASS * config.gravity), np.nan)
+
+
+def _net_slip(contact: np.ndarray, sole_xy: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """(N,) [m per step] sum over stance phases of |net sole displacement| / planned swings.
+
+    contact (N, K+1, 2) planned; sole_xy (N, K+1, 2, 2) simulated; alive (N, K+1). A phase's net
+    displacement is the sum of its tick-to-tick moves (ticks in contact at both ends, alive).
+    """
+    n, kp1, _ = contact.shape
+    move = np.nan_to_num(np.diff(sole_xy, axis=1))  # (N, K, 2 soles, 2)
+    on = contact[:, 1:] & contact[:, :-1] & alive[:, 1:, None]  # (N, K, 2)
+    phase = np.cumsum(contact[:, 1:] & ~contact[:, :-1], axis=1)  # touchdowns so far
+    net = np.zeros((n, 2, kp1, 2))  # per gait, sole, phase: the summed moves
+    g, k, f = np.nonzero(on)
+    np.add.at(net, (g, f, phase[g, k, f]), move[g, k, f])
+    swings = np.sum(contact[:, :-1] & ~contact[:, 1:], axis=(1, 2))  # lift-offs
+    return np.linalg.norm(net, axis=-1).sum(axis=(1, 2)) / np.maximum(swings, 1)
+
+
 def _metrics(ref: _Reference, obs: dict, acc: dict, lay: _Layout, config: GaitConfig):
     """SimMetrics and SimTrace from the observations (N, K+1, ...) and accumulators (N, ...)."""
     t = ref.t
@@ -693,6 +751,19 @@ def _metrics(ref: _Reference, obs: dict, acc: dict, lay: _Layout, config: GaitCo
     ok = ~fell | (fall_time > b)
     forward_speed = np.where(ok, (x_b - x_a) / (b - a), np.nan)
 
+    planned = ref.planned_speed
+    with np.errstate(invalid="ignore", divide="ignore"):
+        speed_ratio = np.where(planned > 0, forward_speed / planned, np.nan)
+    swing_load = _swing_load(ref, force, alive, config)
+    net_slip = _net_slip(ref.contact, sole_xy, alive)
+    with np.errstate(invalid="ignore"):  # NaN compares False: a NaN metric does not walk
+        walks = (
+            ~fell
+            & ~ref.flagged
+            & (np.abs(speed_ratio - 1.0) <= WALK_SPEED_TOL)
+            & (swing_load <= WALK_SWING_LOAD)
+            & (net_slip <= WALK_NET_SLIP)
+        )
     n_steady = config.n_steps - 1
     metrics = SimMetrics(
         fell=fell,
@@ -708,6 +779,10 @@ def _metrics(ref: _Reference, obs: dict, acc: dict, lay: _Layout, config: GaitCo
         energy=acc["energy"],
         energy_per_step=acc["energy_steady"] / n_steady,
         max_tilt=np.where(alive | fell[:, None], tilt, 0.0).max(axis=1),
+        speed_ratio=speed_ratio,
+        swing_load=swing_load,
+        net_slip=net_slip,
+        walks=walks,
     )
     trace = SimTrace(
         t=t,
@@ -752,6 +827,7 @@ def simulate(
     params: GaitParams,
     config: GaitConfig | None = None,
     *,
+    controller: str = "feedforward",
     steady_steps: int | None = None,
     backend: str = "auto",
     control_rate: float = robot.CONTROL_RATE_HZ,
@@ -773,6 +849,9 @@ def simulate(
       params: GaitParams with scalar or (N,) fields [SI].
       config: the walk (default DEFAULT_CONFIG with `steady_steps` = 10 steady steps, i.e.
         n_steps = 11); see `sim_config`.
+      controller: what the servos are commanded (`naogait_jax.servo`): "feedforward" (default:
+        the planned angles plus the lag that makes the planned torques, q + (tau + b qd) / kp,
+        with the gains of the model file) or "position" (the planned angles alone).
       steady_steps: override the number of steady steps (n_steps = steady_steps + 1).
       backend: "mjx" (jit + vmap, any JAX device), "warp" (the same through MJX's MuJoCo Warp
         implementation: needs warp-lang; an NVIDIA GPU or the CPU; float32), "native"
@@ -784,7 +863,8 @@ def simulate(
         their final pose from their end on).
       timestep, iterations, ls_iterations, tolerance: solver overrides (default: the model
         file's; see `naogait_jax.model`).
-      kp_scale: scale of every position gain (controller studies).
+      kp_scale: scale of every simulated position gain (controller and sensitivity studies;
+        the feed-forward still assumes the model file's gains, as a robot's commands would).
       nthread: threads of the native backend.
       return_trace: also return the per-tick `SimTrace`.
       record_qpos: keep the whole MuJoCo qpos of every tick in the trace (for rendering).
@@ -819,6 +899,8 @@ def simulate(
             f"warp_graph_mode is for backend 'warp', one of {WARP_GRAPH_MODES}; "
             f"got {warp_graph_mode!r} with backend {backend!r}"
         )
+    if controller not in servo.CONTROLLERS:
+        raise ValueError(f"controller must be one of {servo.CONTROLLERS}, got {controller!r}")
     if interpolation not in ("hold", "linear"):
         raise ValueError(f"interpolation must be 'hold' or 'linear', got {interpolation!r}")
     config = sim_config(config, steady_steps)
@@ -830,17 +912,19 @@ def simulate(
         raise ValueError(
             f"control period 1/{control_rate} s is not a whole number of {lay.dt} s timesteps"
         )
-    ref = _reference(params, config, control_rate, settle_time, m)
+    ref = _reference(params, config, control_rate, settle_time, m, controller)
     qpos0 = np.stack([initial_state(m, ref.q[i, 0], ref.hip[i, 0]) for i in range(len(ref.q))])
     linear = interpolation == "linear"
     if backend == "native":
-        obs, acc = _native_rollout(m, qpos0, ref.q, nsub, linear, ref.steady, nthread, record_qpos)
+        obs, acc = _native_rollout(
+            m, qpos0, ref.ctrl, nsub, linear, ref.steady, nthread, record_qpos
+        )
     else:
         impl = "warp" if backend == "warp" else "jax"
         obs, acc = _mjx_rollout(
-            m, qpos0, ref.q, nsub, linear, ref.steady, record_qpos, sharding, impl, warp_graph_mode
+            m, qpos0, ref.ctrl, nsub, linear, ref.steady, record_qpos, sharding, impl, warp_graph_mode
         )
-    obs0 = _initial_obs(m, qpos0, ref.q[:, 0], record_qpos)
+    obs0 = _initial_obs(m, qpos0, ref.ctrl[:, 0], record_qpos)
     obs = {k: np.concatenate([obs0[k][:, None], v], axis=1) for k, v in obs.items()}
     metrics, trace = _metrics(ref, obs, acc, lay, config)
     return (metrics, trace) if return_trace else metrics
