@@ -986,14 +986,14 @@ def run_ga(
     import jax
 
     from naogait_jax.nsga2 import finalize_history, nsga2_run
-    from naogait_jax.params import bounds_arrays
+    from naogait_jax.params import search_bounds
     from naogait_jax.sharding import to_host
 
     if devices is not None and len(devices) < 2:
         devices = None
 
     fn, fn_one = gait_problem(settings.gait)
-    lower, upper = bounds_arrays(jax.numpy.result_type(float))
+    lower, upper = search_bounds(settings.gait, jax.numpy.result_type(float))
     k_init, k_run = jax.random.split(jax.random.key(settings.seed))
     G = settings.generations
     base = 0.0 if rec is None else rec.elapsed  # wall time of earlier sessions [s]
@@ -1150,10 +1150,10 @@ def run_es_baseline(settings: RunSettings, quiet: bool) -> RunRecord:
     import jax
 
     from naogait_jax.es import run_es
-    from naogait_jax.params import bounds_arrays
+    from naogait_jax.params import search_bounds
 
     fn, _ = gait_problem(settings.gait)
-    lower, upper = bounds_arrays(jax.numpy.result_type(float))
+    lower, upper = search_bounds(settings.gait, jax.numpy.result_type(float))
     if not quiet:
         print(
             f"[{PROG}] running {settings.algo} ({settings.generations} generations in one "

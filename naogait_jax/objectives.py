@@ -31,6 +31,8 @@ VIOLATION_TERMS: tuple[str, ...] = (
     "speed",
     "torque",
     "ground",
+    "clearance",
+    "walk_speed",
 )
 SAGITTAL = np.array([2, 3, 4, 8, 9, 10])  # HipPitch, KneePitch, AnklePitch of both legs
 
@@ -42,6 +44,7 @@ def _sagittal(x: Array) -> Array:
 
 H_MIN = 1e-3  # [m] F_v = T / max(H, H_MIN) keeps H = 0 finite
 _LENGTH_SCALE = 0.01  # [m] violation lengths are counted in centimetres
+_SPEED_SCALE = 0.01  # [m/s] and walking speeds in centimetres a second
 
 
 class Evaluation(NamedTuple):
@@ -109,6 +112,11 @@ def finish_scores(params: GaitParams, terms: SampleTerms, config: GaitConfig) ->
     bounds = jnp.sum((jnp.maximum(lo - x, 0.0) + jnp.maximum(x - hi, 0.0)) / (hi - lo))
     joint_limits = sum(terms.maxima[1:12], terms.maxima[0])
     reach, zmp, speed, torque, ground = terms.maxima[12:]
+    # The swing sole stays parallel to the floor and its lift peaks at mid-swing at Z1, so Z1
+    # is the mid-swing clearance of its lowest point; the walking speed is H / T.
+    Z1 = jnp.asarray(params.Z1, dtype)
+    clearance = jnp.maximum(config.min_clearance - Z1, 0.0) / _LENGTH_SCALE
+    walk_speed = jnp.maximum(config.min_speed - H / T, 0.0) / _SPEED_SCALE
     terms_by_name = dict(
         bounds=bounds,
         joint_limits=joint_limits,
@@ -117,6 +125,8 @@ def finish_scores(params: GaitParams, terms: SampleTerms, config: GaitConfig) ->
         speed=speed,
         torque=torque,
         ground=ground,
+        clearance=clearance,
+        walk_speed=walk_speed,
     )
     violation = sum(terms_by_name.values())
     diagnostics = dict(

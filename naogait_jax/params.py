@@ -67,6 +67,17 @@ def bounds_arrays(dtype=jnp.float32) -> tuple[jnp.ndarray, jnp.ndarray]:
     return tuple(jnp.asarray(np.asarray(b, np.dtype(dtype))) for b in PARAM_BOUNDS)
 
 
+def search_bounds(config: GaitConfig, dtype=jnp.float32) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """The optimisers' search box, two (6,) arrays: PARAM_BOUNDS with Z1's lower bound raised to
+    config.min_clearance (Z1 is the mid-swing clearance, so lower lifts are infeasible anyway;
+    searching them would spend evaluations). The violation still scores the clearance, so a
+    gait handed to `evaluate` from outside the box is flagged alike."""
+    lo, hi = (np.asarray(b, np.dtype(dtype)) for b in PARAM_BOUNDS)
+    lo = lo.copy()
+    lo[PARAM_NAMES.index("Z1")] = max(lo[PARAM_NAMES.index("Z1")], config.min_clearance)
+    return jnp.asarray(lo), jnp.asarray(hi)
+
+
 def check_params(params: GaitParams) -> None:
     """Raise ValueError naming the first parameter outside PARAM_BOUNDS or not finite.
 
@@ -102,6 +113,8 @@ class GaitConfig:
     swing_profile: str = "seed"
     zmp_margin: float = 0.0
     gravity: float = 9.81
+    min_clearance: float = 0.010
+    min_speed: float = 0.03
 
     def __post_init__(self) -> None:
         if not 0.0 < self.double_support_fraction < 1.0:
@@ -118,6 +131,13 @@ class GaitConfig:
             raise ValueError("swing_profile must be 'seed' or 'smooth'")
         if self.zmp_margin < 0.0 or self.gravity <= 0.0:
             raise ValueError("zmp_margin must be >= 0 and gravity > 0")
+        if self.min_clearance < 0.0 or self.min_speed < 0.0:
+            raise ValueError("min_clearance and min_speed must be >= 0")
+        if self.min_clearance > PARAM_BOUNDS[1].Z1:
+            raise ValueError(
+                f"min_clearance must not exceed Z1's upper bound {PARAM_BOUNDS[1].Z1} m "
+                "(no gait could meet it)"
+            )
 
     @property
     def n_samples(self) -> int:
@@ -132,3 +152,7 @@ class GaitConfig:
 
 
 DEFAULT_CONFIG = GaitConfig()
+
+SEED_CONFIG = GaitConfig(min_clearance=0.0, min_speed=0.0)
+"""The thesis' problem: its bounds alone, without the clearance and speed floors that make the
+gaits walk in the simulator (docs/gait_model.md)."""

@@ -80,7 +80,9 @@ _D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0  # second derivative, tim
 SAGITTAL = np.array([2, 3, 4, 8, 9, 10])  # HipPitch, KneePitch, AnklePitch of both legs
 MAX_SPEED = np.tile(robot.JOINT_MAX_SPEED, 2)  # (12,) rad/s
 MAX_TORQUE = np.tile(robot.JOINT_STALL_TORQUE, 2)  # (12,) N m, the motors' peak
-VIOLATION_TERMS = ("bounds", "joint_limits", "reach", "zmp", "speed", "torque", "ground")
+VIOLATION_TERMS = ("bounds", "joint_limits", "reach", "zmp", "speed", "torque", "ground",
+                   "clearance", "walk_speed")  # fmt: skip
+SPEED_SCALE = 0.01  # [m/s] the doc's speed scale of the walk_speed term
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,8 @@ class ReferenceConfig:
     swing_profile: str = "seed"
     zmp_margin: float = 0.0
     gravity: float = 9.81
+    min_clearance: float = 0.010
+    min_speed: float = 0.03
 
 
 DEFAULT_CONFIG = ReferenceConfig()
@@ -234,6 +238,19 @@ def plan_one(params: Any, config: Any = None) -> dict[str, np.ndarray]:
     }
 
 
+def mid_swing_clearance(p: np.ndarray, cfg: Any) -> float:
+    """[m] the lowest swing sole's height over the floor at the middle of its swings: the
+    swing foot's path evaluated at each swing's midpoint, minus the foot height (the planned
+    feet stay parallel to the floor), the least over the walk's swings."""
+    tl = make_timeline(max(float(p[0]), T_MIN), cfg)
+    lows = []
+    for k in range(1, tl.n + 2):
+        t_mid = np.array([tl.t_step[k - 1] + tl.T1 / 2.0])
+        ankle = foot_path(t_mid, tl.swing_side(k), p, tl, cfg)[0]
+        lows.append(float(ankle[0, 2]) - robot.FOOT_HEIGHT)
+    return min(lows)
+
+
 def violation_terms(p: np.ndarray, plan: dict[str, np.ndarray], cfg: Any) -> dict[str, float]:
     """The doc's constraint-violation terms (each >= 0, dimensionless) of one planned walk."""
     width = PARAM_UPPER - PARAM_LOWER
@@ -242,6 +259,7 @@ def violation_terms(p: np.ndarray, plan: dict[str, np.ndarray], cfg: Any) -> dic
     lo, hi = robot.JOINT_LIMITS[:, 0], robot.JOINT_LIMITS[:, 1]
     excess = np.maximum(np.maximum(q - hi, lo - q), 0.0).max(0)  # (12,) worst per joint
     swing_low = np.where(~plan["contact"], plan["sole_low"], np.inf)
+    T = max(float(p[0]), T_MIN)
     terms = {
         "bounds": bounds,
         "joint_limits": excess.sum(),
@@ -250,6 +268,12 @@ def violation_terms(p: np.ndarray, plan: dict[str, np.ndarray], cfg: Any) -> dic
         "speed": np.maximum(np.abs(plan["qd"]) / MAX_SPEED - 1.0, 0.0).max(),
         "torque": np.maximum(np.abs(plan["tau"]) / MAX_TORQUE - 1.0, 0.0).max(),
         "ground": np.maximum(-swing_low, 0.0).max() / VIOLATION_SCALE,
+        "clearance": max(
+            float(getattr(cfg, "min_clearance", 0.0)) - mid_swing_clearance(p, cfg), 0.0
+        )
+        / VIOLATION_SCALE,  # fmt: skip
+        "walk_speed": max(float(getattr(cfg, "min_speed", 0.0)) - float(p[1]) / T, 0.0)
+        / SPEED_SCALE,
     }
     return {k: float(v) for k, v in terms.items()}
 
@@ -260,7 +284,7 @@ def evaluate_details(params: Any, config: Any = None) -> dict[str, float]:
     Keys: S [m] (steady ZMP-error sum per steady step), S_mean [m] (mean ZMP error),
     E [J] (sagittal mechanical work per steady step), E_torque [N m] (mean sagittal sum |tau|),
     F_v [s/m], violation (sum of the terms), and the terms bounds, joint_limits, reach, zmp,
-    speed, torque, ground.
+    speed, torque, ground, clearance, walk_speed.
     """
     cfg = _config(config)
     p = _params(params)

@@ -22,7 +22,7 @@ import numpy as np
 from naogait_jax import model
 
 CONTROLLERS = ("feedforward", "position")
-"""`sim.simulate`'s controllers: "feedforward" (default) and "position" (the plan as the command)."""
+"""`sim.simulate`'s controllers: "feedforward" (default) and "position" (the plan as command)."""
 
 HIP_YAW_PITCH = (0, 6)  # JOINTS indices of the tied pair
 
@@ -70,4 +70,3 @@ def commands(
     pair = (q[..., i] + q[..., j]) / 2 + (need[..., i] + need[..., j]) / (kp[i] + kp[j])
     cmd[..., i] = cmd[..., j] = pair
     return cmd
-

@@ -922,7 +922,16 @@ def simulate(
     else:
         impl = "warp" if backend == "warp" else "jax"
         obs, acc = _mjx_rollout(
-            m, qpos0, ref.ctrl, nsub, linear, ref.steady, record_qpos, sharding, impl, warp_graph_mode
+            m,
+            qpos0,
+            ref.ctrl,
+            nsub,
+            linear,
+            ref.steady,
+            record_qpos,
+            sharding,
+            impl,
+            warp_graph_mode,
         )
     obs0 = _initial_obs(m, qpos0, ref.ctrl[:, 0], record_qpos)
     obs = {k: np.concatenate([obs0[k][:, None], v], axis=1) for k, v in obs.items()}

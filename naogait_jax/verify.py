@@ -47,6 +47,7 @@ VERIFY_CSV = "verify.csv"
 VERIFY_JSON = "verify.json"
 VIDEO_STEM = "verify_best_gait"
 SEED_Z1 = 0.020  # [m] Table 5's 20.14 mm clamped to the seed's own bound
+OBJECTIVE_COLUMNS = ("s_m", "e_j", "f_v_s_per_m")  # pareto.csv's objectives, as _norm reads them
 
 
 class ResultsError(ValueError):
@@ -62,6 +63,7 @@ class Gait:
     x: np.ndarray
     pareto_row: int | None = None
     planned_violation: float = math.nan
+    objectives: np.ndarray | None = None  # (3,) planned [S m, E J, F_v s/m], if pareto.csv has them
 
 
 # --- reading the results folder ------------------------------------------------------------------
@@ -93,6 +95,7 @@ def read_pareto(path: str | os.PathLike) -> list[Gait]:
     pcols = _param_columns(header)
     norm = {_norm(h): i for i, h in enumerate(header)}
     vcol, rcol = norm.get("violation"), norm.get("representative")
+    fcols = [norm.get(c) for c in OBJECTIVE_COLUMNS]
     gaits = []
     for k, r in enumerate(body):
         try:
@@ -102,6 +105,11 @@ def read_pareto(path: str | os.PathLike) -> list[Gait]:
         g = Gait(f"pareto_{k}", "pareto", x, pareto_row=k)
         if vcol is not None and vcol < len(r) and r[vcol].strip():
             g.planned_violation = float(r[vcol])
+        if all(c is not None and c < len(r) for c in fcols):
+            try:
+                g.objectives = np.array([float(r[c]) for c in fcols])
+            except ValueError:
+                g.objectives = None
         if rcol is not None and rcol < len(r) and r[rcol].strip() in ("1", "True", "true"):
             g.source = "pareto (representative)"
         gaits.append(g)
@@ -311,15 +319,19 @@ def verify_results(
     sim_s = time.perf_counter() - t0
     _write_csv(out / VERIFY_CSV, all_gaits, metrics)
 
+    walk_i = walking_representative(all_gaits, metrics.walks)
+    r = 0 if walk_i is None else walk_i  # the gait the plots and the video show
+    rep_gait = all_gaits[r]
     plots = out / "plots"
     ft = lambda i: float(metrics.fall_time[i])
-    best_title = "representative gait:"
+    verdict = "walks" if metrics.walks[r] else "does not walk"
+    best_title = f"representative gait ({rep_gait.label}, {verdict}):"
     files = [
         sim_plots.plot_joint_tracking(
-            trace, 0, plots / "verify_joints.png", fall_time=ft(0), title=best_title
+            trace, r, plots / "verify_joints.png", fall_time=ft(r), title=best_title
         ),
         sim_plots.plot_cop_zmp(
-            trace, 0, plots / "verify_cop_zmp.png", fall_time=ft(0), title=best_title
+            trace, r, plots / "verify_cop_zmp.png", fall_time=ft(r), title=best_title
         ),
     ]
     shown = list(range(min(len(all_gaits), 6)))
@@ -338,7 +350,7 @@ def verify_results(
     video_path, video_msg = None, "video not requested"
     if video:
         one = sim.simulate(
-            GaitParams(*X[:1].T),
+            GaitParams(*X[r : r + 1].T),
             config,
             backend="native",
             return_trace=True,
@@ -350,11 +362,21 @@ def verify_results(
         )
     say(video_msg)
     row = lambda i: {k: getattr(metrics, k)[i] for k in metrics._fields}
+    pareto_i = [i for i, g in enumerate(all_gaits) if g.pareto_row is not None and i > 0]
+    if not pareto_i:  # no pareto.csv: the representative alone
+        pareto_i = [0]
+    verdict_summary = walk_summary(metrics, pareto_i)
     summary = {
         "results_dir": str(out),
         "n_gaits": len(all_gaits),
         "n_fell": int(metrics.fell.sum()),
         "n_flagged": int(metrics.flagged.sum()),
+        "pareto": verdict_summary,
+        "walk_thresholds": {
+            "speed_ratio_tol": sim.WALK_SPEED_TOL,
+            "swing_load_max": sim.WALK_SWING_LOAD,
+            "net_slip_max_m_per_step": sim.WALK_NET_SLIP,
+        },
         "sim_seconds": sim_s,
         "settings": {
             "backend": backend if backend != "auto" else sim.default_backend(),
@@ -363,6 +385,20 @@ def verify_results(
             **{k: v for k, v in sim_kwargs.items()},
         },
         "best": {"params_SI": dict(zip(PARAM_NAMES, map(float, X[0]), strict=True)), **row(0)},
+        "representative": {
+            "label": rep_gait.label,
+            "pareto_row": rep_gait.pareto_row,
+            "changed": r != 0,
+            "chosen_by": (
+                "no simulated gait walks: the planner's representative"
+                if walk_i is None
+                else "the planner's representative, which walks"
+                if r == 0
+                else "the knee point of the Pareto gaits that walk (the planner's does not)"
+            ),
+            "params_SI": dict(zip(PARAM_NAMES, map(float, X[r]), strict=True)),
+            **row(r),
+        },
         "seed_table5": row(len(all_gaits) - 1) if include_seed else None,
         "files": [str(p) for p in files] + [str(out / VERIFY_CSV)],
         "video": str(video_path) if video_path else None,
@@ -371,15 +407,69 @@ def verify_results(
     (out / VERIFY_JSON).write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     b = metrics
     say(
-        f"representative: fell={bool(b.fell[0])} speed {b.forward_speed[0]:.3f} m/s (planned "
-        f"{b.planned_speed[0]:.3f}), joint RMSE {math.degrees(b.joint_rmse[0]):.2f} deg, COP RMSE "
-        f"{1e3 * b.cop_rmse[0]:.1f} mm, slip {1e3 * b.slip[0]:.0f} mm"
+        f"{verdict_summary['n_walk']} of {verdict_summary['n']} Pareto gaits walk "
+        f"({verdict_summary['n_fell']} fell); median speed ratio "
+        f"{verdict_summary['median_speed_ratio']:.3f}, swing load "
+        f"{100 * verdict_summary['median_swing_load']:.1f}% of the weight, net slip "
+        f"{1e3 * verdict_summary['median_net_slip']:.1f} mm a step"
     )
     say(
-        f"{int(b.fell.sum())}/{len(all_gaits)} fell; wrote {out / VERIFY_CSV} and "
-        "plots/verify_*.png"
+        f"representative ({rep_gait.label}, {verdict}): speed {b.forward_speed[r]:.3f} m/s "
+        f"(planned {b.planned_speed[r]:.3f}, ratio {b.speed_ratio[r]:.3f}), swing load "
+        f"{100 * b.swing_load[r]:.1f}%, net slip {1e3 * b.net_slip[r]:.1f} mm a step, joint RMSE "
+        f"{math.degrees(b.joint_rmse[r]):.2f} deg, COP RMSE {1e3 * b.cop_rmse[r]:.1f} mm"
     )
+    if r != 0:
+        say(
+            "  the planner's representative does not walk: "
+            + summary["representative"]["chosen_by"]
+        )
+    if include_seed:
+        i = len(all_gaits) - 1
+        say(
+            f"seed Table 5: {'walks' if b.walks[i] else 'does not walk'}"
+            + (
+                f" (fell at {b.fall_time[i]:.2f} s)"
+                if b.fell[i]
+                else f" (speed ratio {b.speed_ratio[i]:.2f})"
+            )  # fmt: skip
+        )
+    say(f"wrote {out / VERIFY_CSV} and plots/verify_*.png")
     return summary
+
+
+def walking_representative(gaits: list[Gait], walks: np.ndarray) -> int | None:
+    """Index in `gaits` of the representative among those that walk: gaits[0] (the planner's
+    representative) if it walks, else the knee point (`pareto.knee_point`, on the planned
+    objectives) of the walking Pareto gaits, else the first walking Pareto gait if the
+    objectives are unknown; None if no Pareto gait walks and gaits[0] does not either."""
+    from naogait_jax import pareto
+
+    if walks[0]:
+        return 0
+    cand = [i for i, g in enumerate(gaits) if g.pareto_row is not None and i > 0 and walks[i]]
+    if not cand:
+        return None
+    F = [gaits[i].objectives for i in cand]
+    if any(f is None or not np.all(np.isfinite(f)) for f in F):
+        return cand[0]
+    return cand[pareto.knee_point(np.stack(F)).index]
+
+
+def walk_summary(metrics: sim.SimMetrics, rows: list[int]) -> dict[str, Any]:
+    """The verdict over the gaits `rows`: counts and the medians of the walking metrics."""
+    pick = lambda name: np.asarray(getattr(metrics, name))[rows]
+    finite = lambda name: pick(name)[np.isfinite(pick(name))]
+    med = lambda name: float(np.median(finite(name))) if finite(name).size else math.nan
+    return {
+        "n": len(rows),
+        "n_walk": int(pick("walks").sum()),
+        "n_fell": int(pick("fell").sum()),
+        "median_speed_ratio": med("speed_ratio"),
+        "median_swing_load": med("swing_load"),
+        "median_net_slip": med("net_slip"),
+        "max_net_slip": float(np.max(finite("net_slip"))) if finite("net_slip").size else math.nan,
+    }
 
 
 # --- command line --------------------------------------------------------------------------------

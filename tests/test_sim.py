@@ -46,6 +46,15 @@ def native():
 
 
 @pytest.fixture(scope="module")
+def native_position():
+    """The same walks under the plain position servo (the same plan program: no compile)."""
+    return sim.simulate(
+        _params(), SHORT, controller="position", backend="native", settle_time=SETTLE,
+        return_trace=True,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
 def mjx_metrics():
     return sim.simulate(_params(), SHORT, backend="mjx", settle_time=SETTLE)
 
@@ -82,8 +91,8 @@ def test_shapes_and_finite(native) -> None:
     np.testing.assert_allclose(metrics.planned_speed, GAITS[:, 1] / GAITS[:, 0], rtol=1e-6)
 
 
-def test_standing_stays_up(native) -> None:
-    m, trace = native
+def test_standing_stays_up(native_position) -> None:
+    m, trace = native_position
     assert not m.fell[STAND] and not m.flagged[STAND]
     assert m.max_tilt[STAND] < math.radians(3.0)
     assert abs(m.forward_speed[STAND]) < 1e-3  # [m/s]
