@@ -11,7 +11,8 @@
                  TIBIA_LENGTH 0.1029 [seed Tables 1, 3].
     joint axis   robot.joint_axes(side) [H25, URDF]; HipYawPitch tilted 45 deg, the two legs'
                  tied by the equality below (one motor, URDF mimic).
-    range        robot.joint_limits(side) [seed Table 2; right roll mirrored].
+    range        robot.joint_limits(side) [seed Table 2 and URDF V5, their intersection;
+                 right roll mirrored].
     inertial     masses robot.TORSO_MASS, LINK_MASSES [seed Table 1, thigh lump split by URDF
                  V4]; CoMs robot.TORSO_COM, link_coms(side) [URDF V5, V4]; diagonal inertias
                  TORSO_INERTIA, LINK_INERTIAS [URDF; mass-scaled for torso and pelvis].
@@ -106,27 +107,27 @@
       <site name="torso" pos="0 0 0" size="0.01"/>
       <body name="l_pelvis" pos="0 0.05 -0.085">
         <inertial pos="-0.00781 -0.01114 0.02661" mass="0.001" diaginertia="3.287440292216915e-07 6.687271705535263e-07 6.982298398426525e-07"/>
-        <joint name="LHipYawPitch" axis="0 0.7071067811865475 -0.7071067811865475" range="-1.145303 0.74081" damping="1.438100409924695" armature="0.0089147718"/>
+        <joint name="LHipYawPitch" axis="0 0.7071067811865475 -0.7071067811865475" range="-1.14529 0.740718" damping="1.438100409924695" armature="0.0089147718"/>
         <geom name="l_pelvis_visual" class="visual" type="cylinder" size="0.016" fromto="0 -0.014142135623730949 0.014142135623730949 0 0.014142135623730949 -0.014142135623730949" material="joint"/>
         <body name="l_hip" pos="0 0 0">
           <inertial pos="-0.01549 0.00029 -0.00515" mass="0.13051996482730785" diaginertia="2.38e-05 6.08e-05 5.44e-05"/>
-          <joint name="LHipRoll" axis="1 0 0" range="-0.379472 0.790477" damping="2.87620081984939" armature="0.0178295436"/>
+          <joint name="LHipRoll" axis="1 0 0" range="-0.379435 0.79046" damping="2.87620081984939" armature="0.0178295436"/>
           <geom name="l_hip_visual" class="visual" type="sphere" size="0.022" material="joint"/>
           <body name="l_thigh" pos="0 0 0">
             <inertial pos="0.00138 0.00221 -0.05373" mass="0.3897300351726921" diaginertia="0.00051 0.000465 0.000301"/>
-            <joint name="LHipPitch" axis="0 1 0" range="-1.772308 0.485624" damping="1.215171209501452" armature="0.0075335579000000005"/>
+            <joint name="LHipPitch" axis="0 1 0" range="-1.53589 0.48398" damping="1.215171209501452" armature="0.0075335579000000005"/>
             <geom name="l_thigh_visual" class="visual" type="capsule" size="0.025" fromto="0 0 -0.012 0 0 -0.08800000000000001"/>
             <body name="l_tibia" pos="0 0 -0.1">
               <inertial pos="0.00453 0.00225 -0.04936" mass="0.291525" diaginertia="0.000446 0.000388 0.000186"/>
-              <joint name="LKneePitch" axis="0 1 0" range="-0.103083 2.120198" damping="1.215171209501452" armature="0.0075335579000000005"/>
+              <joint name="LKneePitch" axis="0 1 0" range="-0.09233 2.11255" damping="1.215171209501452" armature="0.0075335579000000005"/>
               <geom name="l_tibia_visual" class="visual" type="capsule" size="0.022" fromto="0 0 -0.012 0 0 -0.09090000000000001"/>
               <body name="l_ankle" pos="0 0 -0.1029">
                 <inertial pos="0.00045 0.00029 0.00685" mass="0.13415" diaginertia="3.22e-05 6.79e-05 5.48e-05"/>
-                <joint name="LAnklePitch" axis="0 1 0" range="-1.189516 0.922747" damping="1.215171209501452" armature="0.0075335579000000005"/>
+                <joint name="LAnklePitch" axis="0 1 0" range="-1.18944 0.92258" damping="1.215171209501452" armature="0.0075335579000000005"/>
                 <geom name="l_ankle_visual" class="visual" type="sphere" size="0.02" material="joint"/>
                 <body name="l_foot" pos="0 0 0">
                   <inertial pos="0.02542 0.0033 -0.03239" mass="0.16477" diaginertia="8.73e-05 0.000353 0.000413"/>
-                  <joint name="LAnkleRoll" axis="1 0 0" range="-0.388676 0.785875" damping="2.87620081984939" armature="0.0178295436"/>
+                  <joint name="LAnkleRoll" axis="1 0 0" range="-0.388676 0.76899" damping="2.87620081984939" armature="0.0178295436"/>
                   <geom name="l_foot_visual" class="visual" type="box" size="0.045 0.03 0.014" pos="0.015 0.004 -0.022"/>
                   <geom name="l_sole" class="sole" type="box" size="0.08 0.0444 0.006" pos="0.03 0.005600000000000001 -0.03919"/>
                   <site name="l_ankle" pos="0 0 0" size="0.01"/>
@@ -139,27 +140,27 @@
       </body>
       <body name="r_pelvis" pos="0 -0.05 -0.085">
         <inertial pos="-0.00781 0.01114 0.02661" mass="0.001" diaginertia="3.287440292216915e-07 6.687271705535263e-07 6.982298398426525e-07"/>
-        <joint name="RHipYawPitch" axis="0 0.7071067811865475 0.7071067811865475" range="-1.145303 0.74081" damping="1.438100409924695" armature="0.0089147718"/>
+        <joint name="RHipYawPitch" axis="0 0.7071067811865475 0.7071067811865475" range="-1.14529 0.740718" damping="1.438100409924695" armature="0.0089147718"/>
         <geom name="r_pelvis_visual" class="visual" type="cylinder" size="0.016" fromto="0 -0.014142135623730949 -0.014142135623730949 0 0.014142135623730949 0.014142135623730949" material="joint"/>
         <body name="r_hip" pos="0 0 0">
           <inertial pos="-0.01549 -0.00029 -0.00515" mass="0.13051996482730785" diaginertia="2.38e-05 6.08e-05 5.44e-05"/>
-          <joint name="RHipRoll" axis="1 0 0" range="-0.790477 0.379472" damping="2.87620081984939" armature="0.0178295436"/>
+          <joint name="RHipRoll" axis="1 0 0" range="-0.79046 0.379435" damping="2.87620081984939" armature="0.0178295436"/>
           <geom name="r_hip_visual" class="visual" type="sphere" size="0.022" material="joint"/>
           <body name="r_thigh" pos="0 0 0">
             <inertial pos="0.00138 -0.00221 -0.05373" mass="0.3897300351726921" diaginertia="0.00051 0.000465 0.000301"/>
-            <joint name="RHipPitch" axis="0 1 0" range="-1.772308 0.485624" damping="1.215171209501452" armature="0.0075335579000000005"/>
+            <joint name="RHipPitch" axis="0 1 0" range="-1.53589 0.48398" damping="1.215171209501452" armature="0.0075335579000000005"/>
             <geom name="r_thigh_visual" class="visual" type="capsule" size="0.025" fromto="0 0 -0.012 0 0 -0.08800000000000001"/>
             <body name="r_tibia" pos="0 0 -0.1">
               <inertial pos="0.00453 -0.00225 -0.04936" mass="0.291525" diaginertia="0.000446 0.000388 0.000186"/>
-              <joint name="RKneePitch" axis="0 1 0" range="-0.103083 2.120198" damping="1.215171209501452" armature="0.0075335579000000005"/>
+              <joint name="RKneePitch" axis="0 1 0" range="-0.09233 2.11255" damping="1.215171209501452" armature="0.0075335579000000005"/>
               <geom name="r_tibia_visual" class="visual" type="capsule" size="0.022" fromto="0 0 -0.012 0 0 -0.09090000000000001"/>
               <body name="r_ankle" pos="0 0 -0.1029">
                 <inertial pos="0.00045 -0.00029 0.00685" mass="0.13415" diaginertia="3.22e-05 6.79e-05 5.48e-05"/>
-                <joint name="RAnklePitch" axis="0 1 0" range="-1.189516 0.922747" damping="1.215171209501452" armature="0.0075335579000000005"/>
+                <joint name="RAnklePitch" axis="0 1 0" range="-1.18944 0.92258" damping="1.215171209501452" armature="0.0075335579000000005"/>
                 <geom name="r_ankle_visual" class="visual" type="sphere" size="0.02" material="joint"/>
                 <body name="r_foot" pos="0 0 0">
                   <inertial pos="0.02542 -0.0033 -0.03239" mass="0.16477" diaginertia="8.73e-05 0.000353 0.000413"/>
-                  <joint name="RAnkleRoll" axis="1 0 0" range="-0.785875 0.388676" damping="2.87620081984939" armature="0.0178295436"/>
+                  <joint name="RAnkleRoll" axis="1 0 0" range="-0.76899 0.388676" damping="2.87620081984939" armature="0.0178295436"/>
                   <geom name="r_foot_visual" class="visual" type="box" size="0.045 0.03 0.014" pos="0.015 -0.004 -0.022"/>
                   <geom name="r_sole" class="sole" type="box" size="0.08 0.0444 0.006" pos="0.03 -0.005600000000000001 -0.03919"/>
                   <site name="r_ankle" pos="0 0 0" size="0.01"/>
@@ -179,18 +180,18 @@
   </equality>
 
   <actuator>
-    <position name="LHipYawPitch" joint="LHipYawPitch" kp="23.94" ctrlrange="-1.145303 0.74081" forcerange="-5.985 5.985"/>
-    <position name="LHipRoll" joint="LHipRoll" kp="47.88" ctrlrange="-0.379472 0.790477" forcerange="-11.97 11.97"/>
-    <position name="LHipPitch" joint="LHipPitch" kp="31.12" ctrlrange="-1.772308 0.485624" forcerange="-7.78 7.78"/>
-    <position name="LKneePitch" joint="LKneePitch" kp="31.12" ctrlrange="-0.103083 2.120198" forcerange="-7.78 7.78"/>
-    <position name="LAnklePitch" joint="LAnklePitch" kp="31.12" ctrlrange="-1.189516 0.922747" forcerange="-7.78 7.78"/>
-    <position name="LAnkleRoll" joint="LAnkleRoll" kp="47.88" ctrlrange="-0.388676 0.785875" forcerange="-11.97 11.97"/>
-    <position name="RHipYawPitch" joint="RHipYawPitch" kp="23.94" ctrlrange="-1.145303 0.74081" forcerange="-5.985 5.985"/>
-    <position name="RHipRoll" joint="RHipRoll" kp="47.88" ctrlrange="-0.790477 0.379472" forcerange="-11.97 11.97"/>
-    <position name="RHipPitch" joint="RHipPitch" kp="31.12" ctrlrange="-1.772308 0.485624" forcerange="-7.78 7.78"/>
-    <position name="RKneePitch" joint="RKneePitch" kp="31.12" ctrlrange="-0.103083 2.120198" forcerange="-7.78 7.78"/>
-    <position name="RAnklePitch" joint="RAnklePitch" kp="31.12" ctrlrange="-1.189516 0.922747" forcerange="-7.78 7.78"/>
-    <position name="RAnkleRoll" joint="RAnkleRoll" kp="47.88" ctrlrange="-0.785875 0.388676" forcerange="-11.97 11.97"/>
+    <position name="LHipYawPitch" joint="LHipYawPitch" kp="23.94" ctrlrange="-1.14529 0.740718" forcerange="-5.985 5.985"/>
+    <position name="LHipRoll" joint="LHipRoll" kp="47.88" ctrlrange="-0.379435 0.79046" forcerange="-11.97 11.97"/>
+    <position name="LHipPitch" joint="LHipPitch" kp="31.12" ctrlrange="-1.53589 0.48398" forcerange="-7.78 7.78"/>
+    <position name="LKneePitch" joint="LKneePitch" kp="31.12" ctrlrange="-0.09233 2.11255" forcerange="-7.78 7.78"/>
+    <position name="LAnklePitch" joint="LAnklePitch" kp="31.12" ctrlrange="-1.18944 0.92258" forcerange="-7.78 7.78"/>
+    <position name="LAnkleRoll" joint="LAnkleRoll" kp="47.88" ctrlrange="-0.388676 0.76899" forcerange="-11.97 11.97"/>
+    <position name="RHipYawPitch" joint="RHipYawPitch" kp="23.94" ctrlrange="-1.14529 0.740718" forcerange="-5.985 5.985"/>
+    <position name="RHipRoll" joint="RHipRoll" kp="47.88" ctrlrange="-0.79046 0.379435" forcerange="-11.97 11.97"/>
+    <position name="RHipPitch" joint="RHipPitch" kp="31.12" ctrlrange="-1.53589 0.48398" forcerange="-7.78 7.78"/>
+    <position name="RKneePitch" joint="RKneePitch" kp="31.12" ctrlrange="-0.09233 2.11255" forcerange="-7.78 7.78"/>
+    <position name="RAnklePitch" joint="RAnklePitch" kp="31.12" ctrlrange="-1.18944 0.92258" forcerange="-7.78 7.78"/>
+    <position name="RAnkleRoll" joint="RAnkleRoll" kp="47.88" ctrlrange="-0.76899 0.388676" forcerange="-11.97 11.97"/>
   </actuator>
 
   <keyframe>

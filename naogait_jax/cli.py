@@ -127,6 +127,16 @@ class RefineSettings:
 
 
 @dataclasses.dataclass(frozen=True)
+class ExportSettings:
+    """The servo gains the exported commands assume (best_gait_commands.*): servo_kp [N m/rad]
+    and servo_damping [N m s/rad], 12 values each in JOINTS order, or null for the model's
+    (`naogait_jax.servo.servo_gains`). A real NAO's differ from the model's: measure them."""
+
+    servo_kp: list[float] | None = None
+    servo_damping: list[float] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
 class HybridSettings:
     """NSGA-II with a refinement of the first front every ``grad_every`` generations."""
 
@@ -189,6 +199,7 @@ class RunSettings:
     refine: RefineSettings = dataclasses.field(default_factory=RefineSettings)
     hybrid: HybridSettings = dataclasses.field(default_factory=HybridSettings)
     es: ESSettings = dataclasses.field(default_factory=ESSettings)
+    export: ExportSettings = dataclasses.field(default_factory=ExportSettings)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -204,6 +215,7 @@ def _section_classes() -> dict[str, type]:
         "refine": RefineSettings,
         "hybrid": HybridSettings,
         "es": ESSettings,
+        "export": ExportSettings,
     }
 
 
@@ -297,6 +309,12 @@ def validate_settings(s: RunSettings) -> None:
         raise UsageError(
             f"ref_point must be 3 finite numbers [S m, E J, F_v s/m], got {s.ref_point}"
         )
+    for name, low_ok, want in (("servo_kp", False, "> 0"), ("servo_damping", True, ">= 0")):
+        v = getattr(s.export, name)
+        if v is not None and not (
+            len(v) == 12 and all(math.isfinite(x) and (x > 0 or (low_ok and x == 0)) for x in v)
+        ):
+            raise UsageError(f"export.{name} must be 12 finite numbers {want} (JOINTS order)")
     if s.hybrid.grad_every < 1 or s.hybrid.grad_steps < 0 or s.refine.steps < 0:
         raise UsageError("hybrid.grad_every must be >= 1, hybrid.grad_steps and refine.steps >= 0")
     for sec in (s.refine, s.hybrid):
@@ -1250,7 +1268,7 @@ def write_results(
     best = io.best_gait_record(sel, rep, seed, seed_x)
     best.update(algo=settings.algo, generation=rec.generation)
     io.atomic_write_json(out / io.BEST_GAIT_FILE, best)
-    io.write_gait_exports(out, rep)
+    io.write_gait_exports(out, rep, settings.export.servo_kp, settings.export.servo_damping)
     if plots:
         with _timed("plots_s"):
             _write_plots(out, settings, hist, sel, population, rep, seed)

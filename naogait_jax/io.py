@@ -49,6 +49,8 @@ REFINE_HISTORY_FILE = "refine_history.csv"
 BEST_GAIT_FILE = "best_gait.json"
 TRAJECTORY_FILE = "best_gait_joints.csv"
 NAOQI_FILE = "best_gait_naoqi.json"
+COMMANDS_FILE = "best_gait_commands.csv"
+COMMANDS_NAOQI_FILE = "best_gait_commands_naoqi.json"
 PLOTS_DIR = "plots"
 
 # Column names carry their units; mm columns are the seed's units (its §3.1 and Table 5).
@@ -305,7 +307,8 @@ def _report_impl(x, times, config):
     s = jax.tree.map(lambda a: a[:K], ws)
     plan = gait_plan_from_states(s, config)
     ev = score_plan(params, plan, config)  # evaluate_one's scores, from the same plan
-    return ev, plan, {"q": ws.q[K:], "hip": ws.hip[K:], "ankles": ws.ankles[K:]}
+    traj = {"q": ws.q[K:], "qd": ws.qd[K:], "tau": ws.tau[K:], "hip": ws.hip[K:]}
+    return ev, plan, {**traj, "ankles": ws.ankles[K:]}
 
 
 # The report program runs twice a results folder, but compiles as long as the optimiser's whole
@@ -388,8 +391,8 @@ def gait_report(x: np.ndarray, config) -> dict[str, Any]:
 
     Returns objectives (3,) [S m, E J, F_v s/m], violation, diagnostics (dict of floats, see
     ``Evaluation``), plan (GaitPlan as a dict, its sample grid) and traj: t (K,) [s] at NAO's
-    100 Hz control rate (``plan.sample_rate_times``), q (K, 12) [rad], hip (K, 3), ankles
-    (K, 2, 3) [m] from ``plan.plan_at``.
+    100 Hz control rate (``plan.sample_rate_times``), q (K, 12) [rad], qd (K, 12) [rad/s],
+    tau (K, 12) [N m], hip (K, 3), ankles (K, 2, 3) [m] from ``plan.plan_at``.
 
     One compiled program per GaitConfig: the 100 Hz grid is padded to the longest walk the
     bounds allow (and cut after), so every gait shares it and the persistent compilation cache
@@ -475,16 +478,56 @@ def best_gait_record(sel, rep: dict[str, Any], seed: dict[str, Any], seed_x) -> 
             "our_model_violation": seed["violation"],
             "our_model_diagnostics": seed["diagnostics"],
         },
-        "trajectory_files": {"csv": TRAJECTORY_FILE, "naoqi": NAOQI_FILE},
+        "trajectory_files": {
+            "csv": TRAJECTORY_FILE,
+            "naoqi": NAOQI_FILE,
+            "commands_csv": COMMANDS_FILE,
+            "commands_naoqi": COMMANDS_NAOQI_FILE,
+        },
     }
 
 
-def write_gait_exports(out: str | os.PathLike, report: dict[str, Any]) -> None:
-    """The representative's joint trajectory as CSV and as NAOqi JSON (100 Hz)."""
+def servo_command_trajectory(report: dict[str, Any], kp=None, damping=None) -> np.ndarray:
+    """(K, 12) [rad] the servo commands of a `gait_report`'s 100 Hz trajectory: the planned
+    angles with the load fed forward (`servo.commands`) for servo gains kp [N m/rad] and damping
+    [N m s/rad] ((12,) each in JOINTS order; None: the model's), clipped to the joint ranges."""
+    from naogait_jax import robot, servo
+
+    traj = report["traj"]
+    cmd = servo.commands(traj["q"], traj["qd"], traj["tau"], "feedforward", kp, damping)
+    return np.clip(cmd, robot.JOINT_LIMITS[:, 0], robot.JOINT_LIMITS[:, 1])
+
+
+def write_gait_exports(
+    out: str | os.PathLike, report: dict[str, Any], kp=None, damping=None
+) -> None:
+    """The representative's joint trajectory (100 Hz) as CSV and NAOqi JSON: the planned angles
+    (best_gait_joints.csv, best_gait_naoqi.json) and the servo commands that walk them on servos
+    of gains kp, damping (best_gait_commands.csv, best_gait_commands_naoqi.json, which names
+    the gains it assumes; see `servo_command_trajectory`)."""
+    from naogait_jax import servo
+
     out = Path(out)
     traj = report["traj"]
     write_trajectory_csv(out / TRAJECTORY_FILE, traj["t"], traj["q"])
     write_naoqi_json(out / NAOQI_FILE, traj["t"], traj["q"])
+    cmd = servo_command_trajectory(report, kp, damping)
+    kp0, b0 = servo.servo_gains()
+    kp = kp0 if kp is None else np.asarray(kp, float)
+    damping = b0 if damping is None else np.asarray(damping, float)
+    write_trajectory_csv(out / COMMANDS_FILE, traj["t"], cmd)
+    rec = naoqi_angle_interpolation(traj["t"], cmd)
+    rec["servo"] = {
+        "controller": "feedforward: q_cmd = q_plan + (tau_plan + damping * qd_plan) / kp",
+        "kp_Nm_per_rad": dict(zip(JOINTS, map(float, kp), strict=True)),
+        "damping_Nms_per_rad": dict(zip(JOINTS, map(float, damping), strict=True)),
+        "note": (
+            "Commands for position servos of these gains (set them with the run's "
+            "export.servo_kp / export.servo_damping); on servos of other gains the load "
+            "compensation is off by their ratio. best_gait_naoqi.json holds the planned angles."
+        ),
+    }
+    atomic_write_json(out / COMMANDS_NAOQI_FILE, rec, indent=None)
 
 
 # ----------------------------------------------------------------------------- checkpoints

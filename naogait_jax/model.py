@@ -155,7 +155,8 @@ def _header() -> str:
                  TIBIA_LENGTH {tibia} [seed Tables 1, 3].
     joint axis   robot.joint_axes(side) [H25, URDF]; HipYawPitch tilted 45 deg, the two legs'
                  tied by the equality below (one motor, URDF mimic).
-    range        robot.joint_limits(side) [seed Table 2; right roll mirrored].
+    range        robot.joint_limits(side) [seed Table 2 and URDF V5, their intersection;
+                 right roll mirrored].
     inertial     masses robot.TORSO_MASS, LINK_MASSES [seed Table 1, thigh lump split by URDF
                  V4]; CoMs robot.TORSO_COM, link_coms(side) [URDF V5, V4]; diagonal inertias
                  TORSO_INERTIA, LINK_INERTIAS [URDF; mass-scaled for torso and pelvis].

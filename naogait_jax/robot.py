@@ -82,8 +82,12 @@ JOINT_OFFSETS_LEFT = np.array(
     ]
 )
 
-# --- joint ranges [seed T2], left leg, rad ------------------------------------------------------
-JOINT_LIMITS_LEFT = np.array(
+# --- joint ranges, left leg, rad ----------------------------------------------------------------
+# The seed's Table 2 and the NAO V5 URDF (ros-naoqi nao_description) differ: Table 2 lets
+# HipPitch bend to -1.7723 where a V5 stops at -1.5359, and KneePitch and AnkleRoll by 3-17 mrad.
+# The model, the planner's limits and the exports use their intersection, so that no gait
+# commands a joint beyond either the thesis' or a current robot's range.
+JOINT_LIMITS_SEED_LEFT = np.array(
     [
         [-1.145303, 0.740810],  # HipYawPitch
         [-0.379472, 0.790477],  # HipRoll
@@ -92,6 +96,23 @@ JOINT_LIMITS_LEFT = np.array(
         [-1.189516, 0.922747],  # AnklePitch
         [-0.388676, 0.785875],  # AnkleRoll
     ]
+)
+JOINT_LIMITS_URDF_V5_LEFT = np.array(
+    [
+        [-1.14529, 0.740718],  # HipYawPitch
+        [-0.379435, 0.79046],  # HipRoll
+        [-1.53589, 0.48398],  # HipPitch
+        [-0.09233, 2.11255],  # KneePitch
+        [-1.18944, 0.92258],  # AnklePitch
+        [-0.39776, 0.76899],  # AnkleRoll
+    ]
+)
+JOINT_LIMITS_LEFT = np.stack(
+    [
+        np.maximum(JOINT_LIMITS_SEED_LEFT[:, 0], JOINT_LIMITS_URDF_V5_LEFT[:, 0]),
+        np.minimum(JOINT_LIMITS_SEED_LEFT[:, 1], JOINT_LIMITS_URDF_V5_LEFT[:, 1]),
+    ],
+    axis=1,
 )
 # Right leg: the roll joints mirrored (negated and swapped); yaw-pitch and pitch joints as left.
 JOINT_LIMITS_RIGHT = JOINT_LIMITS_LEFT.copy()

@@ -149,6 +149,18 @@ def test_all_joints_present_in_nao_order(model: mujoco.MjModel) -> None:
     )
 
 
+def test_joint_ranges_within_seed_and_urdf(model: mujoco.MjModel) -> None:
+    """Every range the model, the planner and the exports use lies inside both the seed's
+    Table 2 and the NAO V5 URDF, and is the widest such range (their intersection)."""
+    lim = model.jnt_range[[nm.joint_id(model, j) for j in robot.JOINTS[:6]]]
+    for table in (robot.JOINT_LIMITS_SEED_LEFT, robot.JOINT_LIMITS_URDF_V5_LEFT):
+        assert np.all(lim[:, 0] >= table[:, 0]) and np.all(lim[:, 1] <= table[:, 1])
+    both = (robot.JOINT_LIMITS_SEED_LEFT, robot.JOINT_LIMITS_URDF_V5_LEFT)
+    assert np.all(np.isclose(lim[:, 0], both[0][:, 0]) | np.isclose(lim[:, 0], both[1][:, 0]))
+    assert np.all(np.isclose(lim[:, 1], both[0][:, 1]) | np.isclose(lim[:, 1], both[1][:, 1]))
+    assert lim[2, 0] == pytest.approx(-1.53589)  # HipPitch: the V5 stops where Table 2 does not
+
+
 def test_right_roll_ranges_mirrored(model: mujoco.MjModel) -> None:
     for i in range(6):
         lo = model.jnt_range[nm.joint_id(model, "L" + robot.LEG_JOINTS[i])]
