@@ -1392,7 +1392,8 @@ def print_summary(
     print(
         f"Results in {out.resolve()}/:\n  config.json, run_info.json, pareto.csv, history.csv, "
         "best_gait.json, best_gait_joints.csv (100 Hz), best_gait_naoqi.json (ALMotion."
-        "angleInterpolation), plots/*.png"
+        "angleInterpolation), best_gait_commands.csv and best_gait_commands_naoqi.json (the "
+        "servo commands with the load fed forward: play these on a robot), plots/*.png"
         + (", checkpoint.npz" if rec.state is not None else "")
         + (", refine_history.csv" if rec.refine_history else "")
     )

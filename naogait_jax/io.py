@@ -273,7 +273,7 @@ def naoqi_angle_interpolation(
             "motion.angleInterpolation(d['names'], d['angleLists'], d['timeLists'], "
             "d['isAbsolute']). Times are the walk's times shifted by one control period "
             f"({shift:g} s) because NAOqi needs times > 0; move to 'initial_angles' slowly "
-            "first. RHipYawPitch is coupled to LHipYawPitch on the robot (both are 0 here)."
+            "first. RHipYawPitch is coupled to LHipYawPitch on the robot (the two are equal here)."
         ),
     }
 

@@ -146,6 +146,42 @@ class SimTrace(NamedTuple):
 
 
 # --- the simulation model ------------------------------------------------------------------------
+class ModelError(NamedTuple):
+    """How the simulated robot differs from the planner's model (sensitivity and robustness
+    studies); the commands still assume the nominal robot. Defaults: none.
+
+    kp_scale: every servo's position gain times this; mass_scale: every body's mass and inertia
+    times this; torso_com: (3,) [m] shift of the torso's centre of mass (torso frame; x forward);
+    friction: the soles' sliding friction coefficient (None: the model's FOOT_FRICTION).
+    """
+
+    kp_scale: float = 1.0
+    mass_scale: float = 1.0
+    torso_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction: float | None = None
+
+
+def _apply_model_error(m: mujoco.MjModel, e: ModelError) -> None:
+    if not (e.kp_scale > 0 and e.mass_scale > 0 and (e.friction is None or e.friction > 0)):
+        raise ValueError(f"model error needs positive scales and friction, got {e}")
+    if e.kp_scale != 1.0:  # position actuator: gain kp, bias -kp q
+        m.actuator_gainprm[:, 0] *= e.kp_scale
+        m.actuator_biasprm[:, 1] *= e.kp_scale
+    if e.mass_scale != 1.0:
+        m.body_mass[1:] *= e.mass_scale
+        m.body_inertia[1:] *= e.mass_scale
+    if any(e.torso_com):
+        m.body_ipos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")] += e.torso_com
+    if e.friction is not None:
+        for p in ("l", "r"):
+            m.geom_friction[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{p}_sole"), 0] = (
+                e.friction
+            )
+
+
+NOMINAL = ModelError()  # the planner's robot
+
+
 class _Layout(NamedTuple):
     """Static indices into qpos, qvel and sensordata of a `sim_model` (host NumPy)."""
 
@@ -168,6 +204,7 @@ def sim_model(
     kp_scale: float = 1.0,
     path: str | None = None,
     tolerance: float | None = None,
+    model_error: ModelError = NOMINAL,
 ) -> mujoco.MjModel:
     """The NAO model with the sensors the metrics read, and optional solver / gain overrides.
 
@@ -175,8 +212,8 @@ def sim_model(
     ("<l|r>_sole_pos") and a `contact` sensor ("<l|r>_sole_contact": the CONTACT_SLOTS
     deepest sole-floor contacts, force in the contact frame and position). timestep [s],
     iterations, ls_iterations, tolerance: solver settings (default: the model file's); kp_scale
-    scales every position gain (for controller studies). Cached: equal arguments give the same
-    object.
+    scales every position gain (for controller studies), and `model_error` perturbs the robot
+    further (`ModelError`). Cached: equal arguments give the same object.
     """
     spec = mujoco.MjSpec.from_file(str(path or nm.model_path()))
     for j in robot.JOINTS:
@@ -204,9 +241,8 @@ def sim_model(
         m.opt.ls_iterations = ls_iterations
     if tolerance is not None:
         m.opt.tolerance = tolerance
-    if kp_scale != 1.0:  # position actuator: gain kp, bias -kp q
-        m.actuator_gainprm[:, 0] *= kp_scale
-        m.actuator_biasprm[:, 1] *= kp_scale
+    e = model_error._replace(kp_scale=model_error.kp_scale * kp_scale)
+    _apply_model_error(m, e)
     return m
 
 
@@ -838,6 +874,7 @@ def simulate(
     ls_iterations: int | None = None,
     tolerance: float | None = None,
     kp_scale: float = 1.0,
+    model_error: ModelError = NOMINAL,
     nthread: int = 2,
     return_trace: bool = False,
     record_qpos: bool = False,
@@ -865,6 +902,8 @@ def simulate(
         file's; see `naogait_jax.model`).
       kp_scale: scale of every simulated position gain (controller and sensitivity studies;
         the feed-forward still assumes the model file's gains, as a robot's commands would).
+      model_error: how the simulated robot differs from the planned one (`ModelError`: gains,
+        masses, torso CoM, friction); the commands stay those of the nominal robot.
       nthread: threads of the native backend.
       return_trace: also return the per-tick `SimTrace`.
       record_qpos: keep the whole MuJoCo qpos of every tick in the trace (for rendering).
@@ -904,7 +943,10 @@ def simulate(
     if interpolation not in ("hold", "linear"):
         raise ValueError(f"interpolation must be 'hold' or 'linear', got {interpolation!r}")
     config = sim_config(config, steady_steps)
-    m = sim_model(timestep, iterations, ls_iterations, float(kp_scale), tolerance=tolerance)
+    m = sim_model(
+        timestep, iterations, ls_iterations, float(kp_scale), tolerance=tolerance,
+        model_error=model_error._replace(torso_com=tuple(map(float, model_error.torso_com))),
+    )  # fmt: skip
     lay = _layout(m)
     nsub_f = 1.0 / (control_rate * lay.dt)
     nsub = int(round(nsub_f))

@@ -328,3 +328,46 @@ def test_verify_results_end_to_end(tmp_path, native) -> None:
     m, _ = native
     assert summary["best"]["fell"] == bool(m.fell[WALK])
     np.testing.assert_allclose(summary["best"]["joint_rmse"], m.joint_rmse[WALK], rtol=1e-9)
+
+
+# A gait of an earlier Pareto set (0.093 m/s); LOW_LIFT keeps the energy optimum's lift of 0.7
+# mm, which the position servo's sag under the weight swallows; LIFT is the default clearance.
+FRONT_GAIT = np.array([0.90, 0.0931, 0.0, 0.1801, 0.0599, -0.0202])
+LOW_LIFT, LIFT = 0.0007, 0.012
+
+
+def test_verdict_plain_servo_skates_feedforward_walks() -> None:
+    gaits = np.stack([FRONT_GAIT] * 3)
+    gaits[:, 2] = (LOW_LIFT, LIFT, LIFT)
+    p = GaitParams(*gaits.T)
+    plain = sim.simulate(p, steady_steps=4, controller="position", backend="native")
+    ff = sim.simulate(p, steady_steps=4, backend="native")  # feedforward: the default
+    assert not plain.walks[0] and not plain.walks[1]  # the verdict can fail ...
+    assert not plain.fell.any()  # ... where "did it fall?" alone reads as success
+    assert plain.swing_load[0] > 4 * sim.WALK_SWING_LOAD  # the swing foot stays loaded
+    assert ff.walks[1] and ff.walks[2]
+    assert abs(ff.speed_ratio[1] - 1.0) < sim.WALK_SPEED_TOL
+    assert ff.swing_load[1] < sim.WALK_SWING_LOAD and ff.net_slip[1] < sim.WALK_NET_SLIP
+
+
+def test_walk_metrics_on_a_made_up_rollout() -> None:
+    """swing_load and net_slip against hand-computed values on a synthetic trace."""
+    # One gait, 7 ticks; left foot planned in contact at ticks 0-2 and 5-6, right throughout.
+    contact = np.ones((1, 7, 2), bool)
+    contact[0, 3:5, 0] = False
+    sole = np.zeros((1, 7, 2, 2))
+    sole[0, :, 0, 0] = [0.0, 0.001, 0.003, 0.1, 0.2, 0.2, 0.204]  # left: creeps 3 mm, then 4 mm
+    sole[0, :, 1, 1] = [0.0, 0.0, 0.0, 0.002, 0.002, 0.002, 0.002]  # right: creeps 2 mm
+    alive = np.ones((1, 7), bool)
+    # Phases: left 0-2 (3 mm), left 5-6 (4 mm), right 0-6 (2 mm); one lift-off.
+    np.testing.assert_allclose(sim._net_slip(contact, sole, alive), [0.009], atol=1e-12)
+    force = np.zeros((1, 7, 2))
+    force[0, :, 0] = [25.0, 25.0, 25.0, 2.0, 4.0, 25.0, 25.0]
+    ref = sim._Reference(
+        t=np.arange(7) * 0.01, q=None, ctrl=None, hip=None, sole=None, zmp=None,
+        contact=contact, flagged=None, steady=np.array([[0.0, 1.0]]), t_end=None,
+        planned_speed=None,
+    )  # fmt: skip
+    weight = sim.robot.TOTAL_MASS * 9.81
+    load = sim._swing_load(ref, force, alive, GaitConfig())
+    np.testing.assert_allclose(load, [3.0 / weight], rtol=1e-12)
