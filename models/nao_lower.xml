@@ -19,7 +19,8 @@
                  Total mass 5.19051 kg.
     sole box     SOLE_LENGTH x SOLE_WIDTH = 0.16 x 0.0888 [B-Human], bottom face at
                  z = -FOOT_HEIGHT = -0.04519 [seed Table 1], centred at robot.sole_center(side);
-                 friction FOOT_FRICTION = 0.7 (priority 1: the sole's friction rules the contact).
+                 friction FOOT_FRICTION = 0.7 (priority 1: the sole's friction rules the contact);
+                 solref model.SOLE_SOLREF = 0.005 1 (stiffer than MuJoCo's 0.02).
                  Only the soles collide, and only with the floor; every other geom is visual
                  (contype = conaffinity = 0).
     actuators    <position>, one per joint, ctrl = joint angle, ctrlrange = joint range.
@@ -83,7 +84,7 @@
       <!-- the soles collide with the floor only: contype 1 meets the floor's conaffinity 1, and
            two soles never meet (conaffinity 0) -->
       <geom group="0" contype="1" conaffinity="0" condim="3" priority="1" material="sole"
-            friction="0.7 0.005 0.0001"/>
+            friction="0.7 0.005 0.0001" solref="0.005 1"/>
     </default>
     <joint type="hinge" limited="true"/>
     <position ctrllimited="true" forcelimited="true"/>

@@ -57,6 +57,13 @@ ROTOR_INERTIA = 4.4e-7
 """Rotor inertia of the maxon RE-max 24 [kg m^2] (about 4.4 g cm^2, maxon catalogue; an estimate:
 the gear stages add a little more). Reflected through the gears it dominates the small links."""
 
+SOLE_SOLREF = (0.005, 1.0)
+"""MuJoCo solref of the sole-floor contact: a 5 ms time constant, critically damped (MuJoCo's
+default is 20 ms). The soft default lets a walking sole sink and rock on its edges; with the
+feed-forward servo at friction 1.2 it made 4 of 8 Pareto gaits yaw round and fall, where 5 ms
+keeps all 8 walking and changes no nominal verdict (docs/simulation.md). Twice the 2 ms
+timestep or more, as MuJoCo needs for a stable contact."""
+
 POSITION_GAIN_SATURATION = 0.25
 """Position error [rad] at which the P loop reaches stall torque: kp = tau_stall / 0.25, i.e. 48 and
 31 N m/rad (type A, B). One voltage gain for all joints makes kp proportional to the motor's stall
@@ -163,7 +170,8 @@ def _header() -> str:
                  Total mass {robot.TOTAL_MASS:.5f} kg.
     sole box     SOLE_LENGTH x SOLE_WIDTH = {sole_l} x {sole_w} [B-Human], bottom face at
                  z = -FOOT_HEIGHT = -{foot_h} [seed Table 1], centred at robot.sole_center(side);
-                 friction FOOT_FRICTION = {mu} (priority 1: the sole's friction rules the contact).
+                 friction FOOT_FRICTION = {mu} (priority 1: the sole's friction rules the contact);
+                 solref model.SOLE_SOLREF = {_vec(SOLE_SOLREF)} (stiffer than MuJoCo's 0.02).
                  Only the soles collide, and only with the floor; every other geom is visual
                  (contype = conaffinity = 0).
     actuators    <position>, one per joint, ctrl = joint angle, ctrlrange = joint range.
@@ -301,7 +309,7 @@ def mjcf_text() -> str:
       <!-- the soles collide with the floor only: contype 1 meets the floor's conaffinity 1, and
            two soles never meet (conaffinity 0) -->
       <geom group="0" contype="1" conaffinity="0" condim="3" priority="1" material="sole"
-            friction="{_num(robot.FOOT_FRICTION)} 0.005 0.0001"/>
+            friction="{_num(robot.FOOT_FRICTION)} 0.005 0.0001" solref="{_vec(SOLE_SOLREF)}"/>
     </default>
     <joint type="hinge" limited="true"/>
     <position ctrllimited="true" forcelimited="true"/>

@@ -8,6 +8,7 @@ share one plan compilation (same batch and grid); MJX compiles once (about 30 s 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -371,3 +372,27 @@ def test_walk_metrics_on_a_made_up_rollout() -> None:
     weight = sim.robot.TOTAL_MASS * 9.81
     load = sim._swing_load(ref, force, alive, GaitConfig())
     np.testing.assert_allclose(load, [3.0 / weight], rtol=1e-12)
+
+
+# 20 gaits spread over the front of `run_ga.py --pop 100 --seed 0`, and 4 that do not walk:
+# Table 5 (its planned ZMP leaves the support polygon: it falls), a gait without lift or sway
+# (it drags its feet at 85% of its speed), one without sway and a short fast one (both fall).
+VERDICT_GAITS = np.vstack(
+    [
+        np.loadtxt(Path(__file__).parent / "data" / "front_sample.csv", delimiter=",", skiprows=1),
+        [0.70, 0.0798, 0.020, 0.185, 0.0359, -0.0265],
+        [0.80, 0.06, 0.0, 0.185, 0.0, 0.0],
+        [0.80, 0.06, 0.015, 0.185, 0.0, 0.0],
+        [0.60, 0.10, 0.015, 0.19, 0.03, -0.02],
+    ]
+)
+VERDICT_AGREEMENT = 0.95  # share of gaits on which MJX (float32) and native give one verdict
+
+
+@pytest.mark.slow
+def test_mjx_walks_verdict_agrees_with_native() -> None:
+    p = GaitParams(*VERDICT_GAITS.T)
+    a = sim.simulate(p, steady_steps=4, backend="native")
+    b = sim.simulate(p, steady_steps=4, backend="mjx")
+    assert 0 < a.walks.sum() < len(VERDICT_GAITS)  # both verdicts occur in the sample
+    assert np.mean(a.walks == b.walks) >= VERDICT_AGREEMENT
