@@ -113,7 +113,7 @@ class GaitConfig:
     swing_profile: str = "seed"
     zmp_margin: float = 0.0
     gravity: float = 9.81
-    min_clearance: float = 0.010
+    min_clearance: float = 0.015
     min_speed: float = 0.03
 
     def __post_init__(self) -> None:

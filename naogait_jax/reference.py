@@ -102,7 +102,7 @@ class ReferenceConfig:
     swing_profile: str = "seed"
     zmp_margin: float = 0.0
     gravity: float = 9.81
-    min_clearance: float = 0.010
+    min_clearance: float = 0.015
     min_speed: float = 0.03
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from naogait_jax import sim
+from naogait_jax import servo, sim
 from naogait_jax.params import GaitConfig, GaitParams
 
 # The perturbations docs/results.md reports: (label, ModelError).
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("results_dir")
     ap.add_argument("--gaits", type=int, default=8, help="Pareto gaits spread over the front")
     ap.add_argument("--steady-steps", type=int, default=sim.DEFAULT_STEADY_STEPS)
-    ap.add_argument("--controller", choices=("feedforward", "position"), default="feedforward")
+    ap.add_argument("--controller", choices=servo.CONTROLLERS, default="feedforward")
     args = ap.parse_args(argv)
     if args.gaits < 1 or args.steady_steps < 1:
         ap.error("--gaits and --steady-steps must be >= 1")

@@ -17,11 +17,13 @@ command that delivers the pair's summed torque. docs/simulation.md derives and m
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from naogait_jax import model
 
-CONTROLLERS = ("feedforward", "position")
+CONTROLLERS = ("feedforward", "position", "feedforward+balance")
 """`sim.simulate`'s controllers: "feedforward" (default) and "position" (the plan as command)."""
 
 HIP_YAW_PITCH = (0, 6)  # JOINTS indices of the tied pair
@@ -47,10 +49,11 @@ def commands(
     """Servo commands (..., 12) [rad] for planned angles q, velocities qd [rad/s] and torques tau
     [N m] (each (..., 12), `robot.JOINTS` order).
 
-    controller: "feedforward" (q + (tau + b qd) / kp, the HipYawPitch pair sharing one command)
-    or "position" (q itself). kp, damping: (12,) the gains the servos are assumed to have
-    (default `servo_gains()`: the model's; a real NAO's differ, so the export takes them from
-    the config). Not clipped to the joint ranges: the caller knows its limits.
+    controller: "feedforward" or "feedforward+balance" (q + (tau + b qd) / kp, the HipYawPitch
+    pair sharing one command; the balance feedback is added at run time) or "position" (q).
+    kp, damping: (12,) the gains the servos are assumed to have (default `servo_gains()`: the
+    model's; a real NAO's differ, so the export takes them from the config). Not clipped to
+    the joint ranges: the caller knows its limits.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
@@ -70,3 +73,54 @@ def commands(
     pair = (q[..., i] + q[..., j]) / 2 + (need[..., i] + need[..., j]) / (kp[i] + kp[j])
     cmd[..., i] = cmd[..., j] = pair
     return cmd
+
+
+class BalanceGains(NamedTuple):
+    """Torso-attitude feedback of `controller="feedforward+balance"` (NAO walking engines' gyro
+    balancing): every 10 ms control tick, the commands of the ankle and hip pitch and roll
+    joints of both legs are moved by gain * tilt + rate_gain * tilt rate, the torso's tilt
+    [rad] and rate [rad/s] measured about the world-fixed forward (roll) and lateral (pitch)
+    axes (the IMU's angle and gyro). Units: rad/rad and rad/(rad/s); positive gains push the
+    torso back upright. The defaults were chosen on the sensitivity table (docs/simulation.md):
+    hip roll feedback did not help there, so it is off."""
+
+    ankle_pitch: float = 0.3
+    ankle_pitch_rate: float = 0.03
+    ankle_roll: float = 0.3
+    ankle_roll_rate: float = 0.03
+    hip_pitch: float = 0.3
+    hip_pitch_rate: float = 0.03
+    hip_roll: float = 0.0
+    hip_roll_rate: float = 0.0
+
+
+# JOINTS indices fed by the balance feedback, and the sign that rights the torso (NAO's sign
+# conventions: pitch joints alike on both legs, roll joints alike too, as both rotate about x).
+_BALANCE_PITCH = {"ankle": (4, 10), "hip": (2, 8)}
+_BALANCE_ROLL = {"ankle": (5, 11), "hip": (1, 7)}
+
+
+def balance_offsets(xp, quat, angvel, gains: BalanceGains):
+    """(..., 12) [rad] command offsets from the torso's attitude: quat (..., 4) (w, x, y, z)
+    torso orientation in the world, angvel (..., 3) [rad/s] its angular velocity in the torso
+    frame (MuJoCo's free-joint qvel). xp: numpy or jax.numpy."""
+    w, x, y, z = (quat[..., i] for i in range(4))
+    # Tilt of the torso's z axis towards world +x (pitch) and +y (-roll), small-angle exact
+    # enough at the few degrees a walk shows; rates from the gyro (torso frame ~ world frame).
+    up_x = 2.0 * (x * z + w * y)
+    up_y = 2.0 * (y * z - w * x)
+    pitch, roll = xp.arcsin(xp.clip(up_x, -1.0, 1.0)), -xp.arcsin(xp.clip(up_y, -1.0, 1.0))
+    roll_rate, pitch_rate = angvel[..., 0], angvel[..., 1]
+    cols = []
+    for j in range(12):
+        v = xp.zeros_like(w)
+        for part, idx in _BALANCE_PITCH.items():
+            if j in idx:
+                g, d = getattr(gains, f"{part}_pitch"), getattr(gains, f"{part}_pitch_rate")
+                v = g * pitch + d * pitch_rate
+        for part, idx in _BALANCE_ROLL.items():
+            if j in idx:
+                g, d = getattr(gains, f"{part}_roll"), getattr(gains, f"{part}_roll_rate")
+                v = g * roll + d * roll_rate
+        cols.append(v)
+    return xp.stack(cols, axis=-1)

@@ -188,6 +188,7 @@ class _Layout(NamedTuple):
     qpos_joints: np.ndarray  # (12,)
     dof_joints: np.ndarray  # (12,)
     root: int  # qpos index of the torso position; its quaternion follows
+    root_dof: int  # qvel index of the torso's linear velocity; its angular velocity follows
     tau: np.ndarray  # (12,) sensordata of the actuator forces
     sole: np.ndarray  # (2, 3) sensordata of the left, right sole positions
     contact: np.ndarray  # (2, CONTACT_SLOTS, 6) per slot: force (3, contact frame), pos (3)
@@ -262,6 +263,7 @@ def _layout(m: mujoco.MjModel) -> _Layout:
         qpos_joints=nm.joint_qpos_indices(m),
         dof_joints=dofs,
         root=nm.root_qpos_index(m),
+        root_dof=int(m.jnt_dofadr[nm.joint_id(m, "root")]),
         tau=tau,
         sole=sole,
         contact=contact.reshape(2, CONTACT_SLOTS, 6),
@@ -455,11 +457,13 @@ def _native_rollout(
     steady: np.ndarray,
     nthread: int,
     with_qpos: bool = False,
+    balance: servo.BalanceGains | None = None,
 ) -> tuple[dict, dict]:
     """Roll out N gaits with mujoco.rollout from rest at qpos0 (N, nq).
 
-    ctrl (N, K+1, 12) reference at the ticks; steady (N, 2) energy window [s]. Returns
-    (observations (N, K, ...) at the end of every tick, accumulators (N, ...)).
+    ctrl (N, K+1, 12) reference at the ticks; steady (N, 2) energy window [s]; balance: the
+    torso-attitude feedback's gains (None: open loop). Returns (observations (N, K, ...) at the
+    end of every tick, accumulators (N, ...)).
     """
     from mujoco import rollout as mjr
 
@@ -488,7 +492,10 @@ def _native_rollout(
             cmd[..., nm.actuator_indices(m)] = u
             state0 = np.zeros((b - a, nstate))
             state0[:, 1 : 1 + m.nq] = qpos0[a:b]  # time 0, at rest
-            state, sens = pool.rollout(m, datas, state0, cmd)
+            if balance is None:  # open loop: the whole walk in one call
+                state, sens = pool.rollout(m, datas, state0, cmd)
+            else:
+                state, sens = _closed_loop(pool, m, datas, state0, cmd, nsub, balance, lay)
             qpos = state[..., 1 : 1 + m.nq]
             qvel = state[..., 1 + m.nq : 1 + m.nq + m.nv]
             qvel0 = state0[:, None, 1 + m.nq : 1 + m.nq + m.nv]
@@ -507,6 +514,27 @@ def _native_rollout(
             del state, sens, qpos, qvel, qvel_pre, power, tau_abs
     cat = lambda parts: {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     return cat(obs_parts), cat(acc_parts)
+
+
+def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout):
+    """mujoco.rollout tick by tick: before each control tick the balance feedback reads the
+    torso's attitude and rate off the state and moves that tick's commands. state0 (c, nstate),
+    cmd (c, S, nu) the open-loop commands; returns (state (c, S, nstate), sens (c, S, ns))."""
+    c, n_step, _ = cmd.shape
+    act = nm.actuator_indices(m)
+    q0 = 1 + lay.root + 3  # the quaternion in the state vector (after time)
+    w0 = 1 + m.nq + lay.root_dof + 3  # the angular velocity
+    state = np.empty((c, n_step, state0.shape[1]))
+    sens = np.empty((c, n_step, m.nsensordata))
+    s = state0
+    for k in range(0, n_step, nsub):
+        u = cmd[:, k : k + nsub].copy()
+        u[..., act] += servo.balance_offsets(np, s[:, q0 : q0 + 4], s[:, w0 : w0 + 3], gains)[
+            :, None
+        ]
+        state[:, k : k + nsub], sens[:, k : k + nsub] = pool.rollout(m, datas, s, u)
+        s = state[:, k + nsub - 1]
+    return state, sens
 
 
 # --- MJX backend ---------------------------------------------------------------------------------
@@ -612,8 +640,12 @@ def _mjx_fn(
     with_qpos: bool = False,
     impl: str = "jax",
     graph_mode: str | None = None,
+    balance: servo.BalanceGains | None = None,
 ):
     """jit(vmap(one-gait rollout)) for this model (compiled once per batch shape).
+
+    balance: gains of the torso-attitude feedback added to each tick's commands (None: open
+    loop), as the native backend's `_closed_loop`.
 
     impl: MJX's implementation, "jax" (MJX's own JAX code) or "warp" (MuJoCo Warp's kernels,
     called from JAX; float32, its buffers sized for the batch at trace time).
@@ -664,6 +696,12 @@ def _mjx_fn(
 
         def tick(carry, u01):
             d, acc = carry
+            if balance is not None:
+                r, v = lay.root, lay.root_dof
+                off = servo.balance_offsets(
+                    jnp, d.qpos[r + 3 : r + 7], d.qvel[v + 3 : v + 6], balance
+                )
+                u01 = u01 + off.astype(u01.dtype)[None]
             (d, acc, _, _), _ = jax.lax.scan(
                 substep,
                 (d, acc, u01[0], u01[1]),
@@ -695,10 +733,11 @@ def _mjx_rollout(
     sharding=None,
     impl: str = "jax",
     graph_mode: str | None = None,
+    balance: servo.BalanceGains | None = None,
 ) -> tuple[dict, dict]:
     x64 = jax.config.jax_enable_x64 and impl == "jax"  # Warp computes in float32 only
     dtype = jnp.float64 if x64 else jnp.float32
-    fn = _mjx_fn(m, nsub, linear, with_qpos, impl, graph_mode)
+    fn = _mjx_fn(m, nsub, linear, with_qpos, impl, graph_mode, balance)
     args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady))
     if sharding is not None:
         # Each device rolls out its own gaits (the vmapped rollout partitions along the batch).
@@ -864,6 +903,7 @@ def simulate(
     config: GaitConfig | None = None,
     *,
     controller: str = "feedforward",
+    balance_gains: servo.BalanceGains | None = None,
     steady_steps: int | None = None,
     backend: str = "auto",
     control_rate: float = robot.CONTROL_RATE_HZ,
@@ -888,7 +928,9 @@ def simulate(
         n_steps = 11); see `sim_config`.
       controller: what the servos are commanded (`naogait_jax.servo`): "feedforward" (default:
         the planned angles plus the lag that makes the planned torques, q + (tau + b qd) / kp,
-        with the gains of the model file) or "position" (the planned angles alone).
+        with the gains of the model file), "position" (the planned angles alone) or
+        "feedforward+balance" (the feed-forward plus torso-attitude feedback at every tick).
+      balance_gains: that feedback's `servo.BalanceGains` (default: its defaults).
       steady_steps: override the number of steady steps (n_steps = steady_steps + 1).
       backend: "mjx" (jit + vmap, any JAX device), "warp" (the same through MJX's MuJoCo Warp
         implementation: needs warp-lang; an NVIDIA GPU or the CPU; float32), "native"
@@ -955,11 +997,14 @@ def simulate(
             f"control period 1/{control_rate} s is not a whole number of {lay.dt} s timesteps"
         )
     ref = _reference(params, config, control_rate, settle_time, m, controller)
+    balance = None
+    if controller == "feedforward+balance":
+        balance = servo.BalanceGains(*(balance_gains or servo.BalanceGains()))
     qpos0 = np.stack([initial_state(m, ref.q[i, 0], ref.hip[i, 0]) for i in range(len(ref.q))])
     linear = interpolation == "linear"
     if backend == "native":
         obs, acc = _native_rollout(
-            m, qpos0, ref.ctrl, nsub, linear, ref.steady, nthread, record_qpos
+            m, qpos0, ref.ctrl, nsub, linear, ref.steady, nthread, record_qpos, balance
         )
     else:
         impl = "warp" if backend == "warp" else "jax"

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from naogait_jax import sim, sim_plots
+from naogait_jax import servo, sim, sim_plots
 from naogait_jax.params import PARAM_NAMES, PARAM_UNITS, SEED_TABLE5, GaitConfig, GaitParams
 
 PARETO_FILE = "pareto.csv"
@@ -491,6 +491,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-seed", action="store_true", help="skip the seed's Table 5 gait")
     ap.add_argument("--no-video", action="store_true")
     ap.add_argument("--interpolation", choices=("hold", "linear"), default="hold")
+    ap.add_argument(
+        "--controller",
+        choices=servo.CONTROLLERS,
+        default="feedforward",
+        help="servo commands: the load fed forward (default), plus torso-attitude feedback, or "
+        "the planned angles alone (position)",
+    )
     ap.add_argument("--timestep", type=float, default=None, help="physics timestep [s]")
     ap.add_argument("--iterations", type=int, default=None, help="Newton iterations (model: 8)")
     ap.add_argument("--ls-iterations", type=int, default=None, help="line search (model: 4)")
@@ -517,6 +524,7 @@ def main(argv: list[str] | None = None) -> int:
             max_gaits=args.max_gaits,
             video=not args.no_video,
             interpolation=args.interpolation,
+            controller=args.controller,
             **extra,
         )
     except ResultsError as e:

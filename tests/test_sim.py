@@ -334,7 +334,7 @@ def test_verify_results_end_to_end(tmp_path, native) -> None:
 # A gait of an earlier Pareto set (0.093 m/s); LOW_LIFT keeps the energy optimum's lift of 0.7
 # mm, which the position servo's sag under the weight swallows; LIFT is the default clearance.
 FRONT_GAIT = np.array([0.90, 0.0931, 0.0, 0.1801, 0.0599, -0.0202])
-LOW_LIFT, LIFT = 0.0007, 0.012
+LOW_LIFT, LIFT = 0.0007, 0.015
 
 
 def test_verdict_plain_servo_skates_feedforward_walks() -> None:
