@@ -1612,6 +1612,20 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         except getattr(verify, "ResultsError", ()) as e:
             _err(f"verification failed: {e}")
             return 1
+        rep = (summary or {}).get("representative") or {}
+        if rep.get("changed") and rep.get("pareto_row") is not None and res.rep is not None:
+            # The planner's representative does not walk: export the one that does.
+            i = int(rep["pareto_row"])
+            res = res._replace(
+                rep=i, rep_x=res.X[i], rep_F=res.F[i], rep_violation=float(res.violation[i]),
+                chosen_by=rep["chosen_by"],
+            )  # fmt: skip
+            write_results(out, settings, rec, res, population, not args.no_plots)
+            if not args.quiet:
+                print(
+                    f"[{PROG}] the planner's representative does not walk in simulation: "
+                    f"best_gait.* now export Pareto row {i}, which walks"
+                )
         _write_run_info(out, settings, rec, argv, cache)
         if not args.quiet and summary is not None:
             print(f"[{PROG}] dynamic verification written to {out.resolve()}/ (verify.*)")

@@ -175,14 +175,27 @@ def plot_torso(
 
 
 def plot_speed(
-    speed: np.ndarray, planned: np.ndarray, fell: np.ndarray, path: str | Path, title: str = ""
+    speed: np.ndarray,
+    planned: np.ndarray,
+    fell: np.ndarray,
+    path: str | Path,
+    title: str = "",
+    walks: np.ndarray | None = None,
 ) -> Path:
-    """Simulated vs planned forward speed of a set of gaits (fallen ones marked at zero)."""
+    """Simulated vs planned forward speed of a set of gaits: those that walk (the verdict,
+    `SimMetrics.walks`; all that stand if walks is None), those that stand but do not walk,
+    and the fallen ones, marked at zero."""
     fig, ax = plt.subplots(figsize=(5.5, 5))
     top = float(np.nanmax(np.concatenate([planned, np.nan_to_num(speed)]))) * 1.1 + 1e-3
     ax.plot([0, top], [0, top], color="0.6", lw=0.8, ls="--", label="simulated = planned")
-    ok = ~fell
-    ax.scatter(planned[ok], speed[ok], s=18, color="tab:blue", label=f"walked ({ok.sum()})")
+    ok = ~fell if walks is None else np.asarray(walks, bool)
+    ax.scatter(planned[ok], speed[ok], s=18, color="tab:blue", label=f"walks ({ok.sum()})")
+    skate = ~fell & ~ok
+    if skate.any():
+        ax.scatter(
+            planned[skate], speed[skate], s=22, marker="s", facecolor="none",
+            color="tab:orange", label=f"stands, does not walk ({skate.sum()})",
+        )  # fmt: skip
     ax.scatter(
         planned[fell],
         np.zeros(fell.sum()),

@@ -344,7 +344,11 @@ def verify_results(
     )
     files.append(
         sim_plots.plot_speed(
-            metrics.forward_speed, metrics.planned_speed, metrics.fell, plots / "verify_speed.png"
+            metrics.forward_speed,
+            metrics.planned_speed,
+            metrics.fell,
+            plots / "verify_speed.png",
+            walks=metrics.walks,
         )
     )
     video_path, video_msg = None, "video not requested"

@@ -396,3 +396,19 @@ def test_mjx_walks_verdict_agrees_with_native() -> None:
     b = sim.simulate(p, steady_steps=4, backend="mjx")
     assert 0 < a.walks.sum() < len(VERDICT_GAITS)  # both verdicts occur in the sample
     assert np.mean(a.walks == b.walks) >= VERDICT_AGREEMENT
+
+
+def test_walking_representative() -> None:
+    from naogait_jax import verify
+
+    def gait(label, row, F):
+        return verify.Gait(label, "pareto", np.zeros(6), row, objectives=np.asarray(F, float))
+
+    # best (row 1 again), then rows 0-3 of a front; rows 0 and 3 walk, the planner's does not.
+    front = [[1.0, 4.0, 1.0], [2.0, 2.0, 2.0], [3.0, 1.0, 2.5], [1.2, 3.0, 1.4]]
+    gaits = [gait("best", 1, front[1])] + [gait(f"p{i}", i, f) for i, f in enumerate(front)]
+    walks = np.array([False, True, False, False, True])
+    i = verify.walking_representative(gaits, walks)
+    assert i in (1, 4) and walks[i]  # a walking Pareto gait, never the planner's
+    assert verify.walking_representative(gaits, np.array([True] * 5)) == 0  # it walks: kept
+    assert verify.walking_representative(gaits, np.zeros(5, bool)) is None
