@@ -37,6 +37,7 @@ import json
 import math
 import os
 import signal
+import socket
 import sys
 import time
 from collections.abc import Sequence
@@ -183,7 +184,8 @@ class RunSettings:
     algo: nsga2, nsga2+refine, hybrid or an evosax baseline name; pop_size: N; generations: G;
     seed: PRNG seed; checkpoint_every: generations between checkpoints; chunk: generations per
     compiled call (progress granularity); x64: run in float64; ref_point: (3,) hypervolume
-    reference point [S m, E J, F_v s/m], or None to derive it from the initial population.
+    reference point [S m, E J, F_v s/m], or None for the problem's (`objectives.reference_point`,
+    fixed by its bounds and constraints, so that runs compare).
     """
 
     algo: str = "nsga2"
@@ -243,11 +245,15 @@ def _coerce(value: Any, annotation: str, where: str) -> Any:
     if "int" in kinds and isinstance(value, int) and not isinstance(value, bool):
         return int(value)
     if "float" in kinds and isinstance(value, int | float) and not isinstance(value, bool):
+        if not math.isfinite(value):  # JSON's NaN / Infinity: no setting means that
+            raise UsageError(f"{where} must be a finite number, got {json.dumps(value)}")
         return float(value)
     if "str" in kinds and isinstance(value, str):
         return value
     if "list[float]" in kinds and isinstance(value, list):
         if all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+            if not all(math.isfinite(v) for v in value):
+                raise UsageError(f"{where} must hold finite numbers, got {json.dumps(value)}")
             return [float(v) for v in value]
     want = " or ".join(sorted(kinds - {"None"})) + (" or null" if "None" in kinds else "")
     raise UsageError(f"{where} must be {want}, got {json.dumps(value)}")
@@ -415,6 +421,7 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--process-id", type=_nonneg_int, metavar="I", help="this process, 0..N-1")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or tables")
+    p.add_argument("--verbose", action="store_true", help="print every setting before the run")
     p.add_argument("--stop-after-gens", type=_positive_int, metavar="G", help=argparse.SUPPRESS)
     return p
 
@@ -547,6 +554,14 @@ def choose_devices(requested: int | None, pop_size: int) -> tuple[list, str | No
             raise UsageError(f"--devices {requested}: {e}") from None
         if jax.process_count() > 1 and requested != len(avail):
             raise UsageError(f"a distributed run uses every device: --devices {len(avail)}")
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        if avail[0].platform == "cpu" and cores and requested > cores:
+            # Each CPU device computes on a core of its own: more devices than cores only adds
+            # the sharding's communication (4 on 2 cores ran 3.3x slower than 1).
+            return list(avail[:requested]), (
+                f"--devices {requested} on {cores} CPU cores: more devices than cores runs "
+                f"slower, not faster; use --devices {cores} or fewer"
+            )
         return list(avail[:requested]), None
     if jax.process_count() > 1:
         try:
@@ -748,27 +763,54 @@ def save_checkpoint(out: Path, settings: RunSettings, rec: RunRecord) -> None:
     io.save_checkpoint(out / io.CHECKPOINT_FILE, arrays, meta)
 
 
-def load_checkpoint(out: Path, settings: RunSettings) -> RunRecord | None:
-    """The RunRecord of ``out/checkpoint.npz``, or None if there is none."""
+def load_checkpoint(out: Path, settings: RunSettings) -> RunRecord:
+    """The RunRecord to resume ``out`` from: its checkpoint.npz, or, where that one is missing
+    or damaged, the previous one (checkpoint.prev.npz), saying so on stderr. UsageError naming
+    the files when neither is a whole checkpoint, or when the checkpoint's settings differ."""
+    from naogait_jax import io
+
+    reasons = []
+    for name in (io.CHECKPOINT_FILE, io.CHECKPOINT_PREV_FILE):
+        path = out / name
+        if not path.exists():
+            reasons.append(f"{str(path)!r} is missing")
+            continue
+        try:
+            rec = _read_checkpoint(path, settings)
+        except io.CheckpointError as e:
+            reasons.append(f"{str(path)!r} is {e}")
+            continue
+        if reasons:
+            print(
+                f"[{PROG}] {reasons[0]}: resuming from the previous checkpoint "
+                f"{str(path)!r} at generation {rec.generation}",
+                file=sys.stderr,
+            )
+        return rec
+    raise UsageError(f"cannot resume: {'; '.join(reasons)} (use --force to start again)")
+
+
+def _read_checkpoint(path: Path, settings: RunSettings) -> RunRecord:
+    """One checkpoint file's RunRecord; io.CheckpointError if the file is not a whole one."""
     import jax.numpy as jnp
 
     from naogait_jax import io
     from naogait_jax.nsga2 import NSGA2State
 
-    path = out / io.CHECKPOINT_FILE
-    if not path.exists():
-        return None
-    try:
-        arrays, meta = io.load_checkpoint(path)
-    except (OSError, ValueError, KeyError) as e:
-        raise UsageError(f"cannot read the checkpoint {str(path)!r}: {e}") from None
+    arrays, meta = io.load_checkpoint(path)
+    keys = [f"state_{n}" for n in NSGA2State._fields] + ["ref_point"]
+    missing = [k for k in keys if k not in arrays]
+    missing += [k for k in ("settings", "extra_evals", "elapsed_s", "refined", "chunk")
+                if k not in meta]  # fmt: skip
+    if missing:
+        raise io.CheckpointError(f"incomplete (no {', '.join(missing)})")
     saved = dict(meta.get("settings", {}))
     now = settings.to_dict()
     saved.pop("generations", None)
     now.pop("generations", None)
     if json.dumps(saved, sort_keys=True) != json.dumps(io.to_jsonable(now), sort_keys=True):
         raise UsageError(
-            f"the checkpoint in {str(out)!r} was made with other settings than its "
+            f"the checkpoint {str(path)!r} was made with other settings than its "
             "config.json; start a new run instead"
         )
     if meta.get("generation", 0) > settings.generations:
@@ -850,8 +892,9 @@ class _Progress:
 def _init_record(
     settings: RunSettings, fn, lower, upper, k_init, t0: float, devices=None
 ) -> RunRecord:
-    from naogait_jax.hypervolume import default_ref_point, hypervolume_host
+    from naogait_jax.hypervolume import hypervolume_host
     from naogait_jax.nsga2 import nsga2_init
+    from naogait_jax.objectives import reference_point
     from naogait_jax.sharding import to_host
 
     state = nsga2_init(
@@ -861,7 +904,7 @@ def _init_record(
     ref = (
         np.asarray(settings.ref_point, np.float64)
         if settings.ref_point is not None
-        else default_ref_point(F, v)
+        else reference_point(settings.gait)  # fixed by the problem: runs compare
     )
     rec = RunRecord(state=state, ref_point=ref)
     feas = v <= 0
@@ -1093,7 +1136,6 @@ def run_ga(
                     t_end = time.perf_counter()
                     TIMINGS["generations_s"] = TIMINGS.get("generations_s", 0.0) + t_end - t_chunk
                     rec.state = state
-                    vmin = float(np.min(to_host(state.violation)))  # known at chunk ends only
                     for i in range(n):
                         _append(
                             rec.history,
@@ -1103,7 +1145,7 @@ def run_ga(
                             feasible_fraction=float(hist["feasible_fraction"][i]),
                             best=np.asarray(hist["best"][i], np.float64),
                             elapsed_s=base + (t_chunk - t0) + (t_end - t_chunk) * (i + 1) / n,
-                            min_violation=vmin if i == n - 1 else math.nan,
+                            min_violation=float(hist["min_violation"][i]),
                         )
                     if refine_metrics is not None:  # counted from the next generation, as hybrid()
                         _record_refinement(rec, before, refine_metrics)
@@ -1323,8 +1365,9 @@ def _table(rows: list[list[str]], header: list[str]) -> str:
 
 
 def print_summary(
-    out: Path, settings: RunSettings, rec: RunRecord, res, reports: dict[str, Any]
-) -> None:
+    out: Path, settings: RunSettings, rec: RunRecord, res, reports: dict[str, Any],
+    plots: bool = True,
+) -> None:  # fmt: skip
     from naogait_jax import io
     from naogait_jax.params import SEED_TABLE5, SEED_TABLE5_OBJECTIVES
 
@@ -1393,7 +1436,8 @@ def print_summary(
         f"Results in {out.resolve()}/:\n  config.json, run_info.json, pareto.csv, history.csv, "
         "best_gait.json, best_gait_joints.csv (100 Hz), best_gait_naoqi.json (ALMotion."
         "angleInterpolation), best_gait_commands.csv and best_gait_commands_naoqi.json (the "
-        "servo commands with the load fed forward: play these on a robot), plots/*.png"
+        "servo commands with the load fed forward: play these on a robot)"
+        + (", plots/*.png" if plots else "")
         + (", checkpoint.npz" if rec.state is not None else "")
         + (", refine_history.csv" if rec.refine_history else "")
     )
@@ -1410,14 +1454,57 @@ def _default_out() -> Path:
     return Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
 
 
-def _prepare_out(args: argparse.Namespace) -> tuple[Path, RunSettings]:
-    """Resolve settings and the folder; on --resume the saved config.json rules."""
+_LOCK = None  # the open lock file of this process's run (released when the process ends)
+
+
+def _lock_out(args: argparse.Namespace) -> Path:
+    """The results folder, created if need be and locked for this process (an exclusive flock on
+    its .naogait.lock, which the kernel drops when the process ends, killed or not: a stale lock
+    file never blocks). UsageError naming the holder if another run has it."""
+    global _LOCK
+    from naogait_jax import io
+    from naogait_jax.sharding import is_main_process
+
+    if args.resume and not args.out:
+        raise UsageError("--resume needs --out FOLDER (the run to continue)")
+    out = Path(args.out) if args.out else _default_out()
+    if args.resume and not out.is_dir():
+        raise UsageError(f"nothing to resume: {str(out)!r} does not exist")
+    if not is_main_process():
+        return out  # process 0 alone writes the folder
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        f = open(out / io.LOCK_NAME, "a+")  # noqa: SIM115 (held open for the run's life)
+    except OSError as e:
+        raise UsageError(f"cannot write the results folder {str(out)!r}: {e}") from None
+    try:
+        import fcntl
+    except ImportError:  # no flock here (Windows): one run a folder is then the user's care
+        _LOCK = f
+        return out
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        raise UsageError(f"{str(out)!r} is in use by another run ({holder})") from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"pid {os.getpid()} on {socket.gethostname()}, since {_dt.datetime.now():%H:%M:%S}")
+    f.flush()
+    _LOCK = f
+    return out
+
+
+def _prepare_out(
+    args: argparse.Namespace, out: Path, settings: RunSettings | None = None
+) -> tuple[Path, RunSettings]:
+    """Settings for the (locked) folder: `settings` (resolved from the arguments), or on
+    --resume the saved config.json's."""
     from naogait_jax import io
 
     if args.resume:
-        if not args.out:
-            raise UsageError("--resume needs --out FOLDER (the run to continue)")
-        out = Path(args.out)
         cfg = out / io.CONFIG_FILE
         if not cfg.exists():
             raise UsageError(f"nothing to resume: {str(cfg)!r} does not exist")
@@ -1436,8 +1523,7 @@ def _prepare_out(args: argparse.Namespace) -> tuple[Path, RunSettings]:
         )
         validate_settings(settings)
         return out, settings
-    settings = resolve_settings(args)
-    out = Path(args.out) if args.out else _default_out()
+    settings = resolve_settings(args) if settings is None else settings
     if (out / io.CONFIG_FILE).exists() or (out / io.CHECKPOINT_FILE).exists():
         if not args.force:
             raise UsageError(
@@ -1519,7 +1605,9 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     TIMINGS.clear()
     init_distributed(args)  # before anything touches a device
-    out, settings = _prepare_out(args)
+    settings = None if args.resume else resolve_settings(args)  # bad input: nothing created
+    out = _lock_out(args)  # held for the run's whole life: one run a folder
+    out, settings = _prepare_out(args, out, settings)
     if args.verify:
         _check_verify_available()
     try:
@@ -1541,16 +1629,23 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             args.verify = False
     if note and not args.quiet:
         print(f"[{PROG}] {note}", file=sys.stderr)
+    rec: RunRecord | None = None
+    if args.resume and settings.algo in GA_ALGORITHMS:
+        rec = load_checkpoint(source, settings)  # every check passes before anything is written
     io.atomic_write_json(out / io.CONFIG_FILE, settings.to_dict())
-    if not args.quiet:
+    if args.verbose and not args.quiet:
         print(json.dumps(io.to_jsonable(settings.to_dict()), indent=2))
+    elif not args.quiet:
+        print(
+            f"[{PROG}] {settings.algo}, population {settings.pop_size}, "
+            f"{settings.generations} generations, seed {settings.seed}; every setting in "
+            f"{out / io.CONFIG_FILE} (--verbose prints them)"
+        )
     _install_sigterm()
 
-    rec: RunRecord | None = None
     try:
         if settings.algo in GA_ALGORITHMS:
-            rec = load_checkpoint(source, settings) if args.resume else None
-            if args.resume and rec is not None and not args.quiet:
+            if rec is not None and not args.quiet:
                 print(f"[{PROG}] resuming {out} at generation {rec.generation}", file=sys.stderr)
             rec = run_ga(
                 settings,
@@ -1595,7 +1690,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     TIMINGS["total_s"] = time.perf_counter() - _T_IMPORT
     _write_run_info(out, settings, rec, argv, cache)
     if not args.quiet:
-        print_summary(out, settings, rec, res, reports)
+        print_summary(out, settings, rec, res, reports, plots=not args.no_plots)
         print("Wall times [s]: " + ", ".join(f"{k[:-2]} {v:.1f}" for k, v in TIMINGS.items()))
     if rec.status == "interrupted":
         return 130
@@ -1640,7 +1735,11 @@ def _compiles_pending() -> bool:
 
 def _leave(code: int) -> int:
     """Exit now if a background compile is still running (leaving early: an error, Ctrl-C,
-    --stop-after-gens): XLA aborts the interpreter's teardown under a compiling thread."""
+    --stop-after-gens): XLA aborts the interpreter's teardown under a compiling thread.
+
+    From here on Ctrl-C is ignored: the results are written, and a second Ctrl-C pressed just
+    after the first would otherwise land in an atexit handler and print its traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if _compiles_pending():
         sys.stdout.flush()
         sys.stderr.flush()

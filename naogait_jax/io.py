@@ -31,6 +31,7 @@ import json
 import os
 import tempfile
 import threading
+import zipfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,8 @@ from naogait_jax.robot import CONTROL_RATE_HZ, JOINTS
 CONFIG_FILE = "config.json"
 RUN_INFO_FILE = "run_info.json"
 CHECKPOINT_FILE = "checkpoint.npz"
+CHECKPOINT_PREV_FILE = "checkpoint.prev.npz"  # the one before, kept until the next is written
+LOCK_NAME = ".naogait.lock"  # held (flock) by the run that owns the folder
 HISTORY_FILE = "history.csv"
 PARETO_FILE = "pareto.csv"
 REFINE_HISTORY_FILE = "refine_history.csv"
@@ -90,8 +93,13 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()  # what open() would give; mkstemp's files are 0600
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, then os.replace)."""
+def atomic_write_bytes(
+    path: str | os.PathLike, data: bytes, keep_previous: str | os.PathLike | None = None
+) -> Path:
+    """Write ``data`` to ``path`` atomically (temp file in the same folder, then os.replace).
+
+    keep_previous: where the file ``path`` held before goes, once the new data is on disk (so
+    that at every instant one complete version exists under one of the two names)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -100,6 +108,8 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        if keep_previous is not None and path.exists():
+            os.replace(path, keep_previous)
         os.replace(tmp, path)
     except BaseException:  # also on KeyboardInterrupt: never leave the temp file behind
         with contextlib.suppress(OSError):
@@ -539,12 +549,32 @@ def save_checkpoint(path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -
     payload = {k: np.asarray(v) for k, v in arrays.items()}
     payload["__meta__"] = np.asarray(json.dumps(to_jsonable(meta)))
     np.savez(buf, **payload)
-    return atomic_write_bytes(path, buf.getvalue())
+    path = Path(path)
+    return atomic_write_bytes(path, buf.getvalue(), path.with_name(CHECKPOINT_PREV_FILE))
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that is damaged, truncated or not a checkpoint."""
 
 
 def load_checkpoint(path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Inverse of :func:`save_checkpoint`: ``(arrays, meta)``."""
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files if k != "__meta__"}
-        meta = json.loads(str(z["__meta__"]))
+    """Inverse of :func:`save_checkpoint`: ``(arrays, meta)``. Raises CheckpointError (with the
+    reason) for a file that is not a whole checkpoint."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files") or "__meta__" not in z.files:
+                raise CheckpointError("not a checkpoint (no metadata)")
+            arrays = {k: z[k] for k in z.files if k != "__meta__"}
+            meta = json.loads(str(z["__meta__"]))
+    except CheckpointError:
+        raise
+    except ValueError as e:
+        if "pickle" in str(e):  # what NumPy says of bytes that are no .npy/.npz
+            raise CheckpointError("not an NPZ file") from None
+        raise CheckpointError(f"unreadable ({e})") from None
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as e:
+        reason = "empty file" if isinstance(e, EOFError) else f"{type(e).__name__}: {e}"
+        raise CheckpointError(f"damaged or truncated ({reason})") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError("not a checkpoint (bad metadata)")
     return arrays, meta

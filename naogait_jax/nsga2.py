@@ -156,7 +156,8 @@ class NSGA2Result(NamedTuple):
       pareto_X: (k, d) numpy, compacted ``X[pareto_mask]``; pareto_F: (k, m) likewise.
       history: numpy arrays, one entry per generation 1..G: ``hypervolume (G,)``,
         ``feasible_fraction (G,)``, ``best (G, m)`` (best feasible value per objective, ``+inf``
-        if none is feasible), ``n_evals (G,)`` (cumulative evaluations).
+        if none is feasible), ``min_violation (G,)`` (the population's least violation),
+        ``n_evals (G,)`` (cumulative evaluations).
       state: final :class:`NSGA2State` (to resume with :func:`nsga2_run`).
       ref_point: (m,) numpy reference point used for the hypervolume.
     """
@@ -415,6 +416,7 @@ def _survival(state, children, Fc, vc, config, ref_point, sharding=None):
     metrics = {
         "feasible_fraction": jnp.mean(feasible.astype(dt)),
         "best": jnp.min(jnp.where(feasible[:, None], new.F, jnp.inf), axis=0),
+        "min_violation": jnp.min(new.violation),
         "n_evals": new.n_evals,
     }
     mode = _hv_mode(config, m, N, ref_point is not None)
@@ -584,8 +586,9 @@ def nsga2_step(
 
     Returns:
       ``(new_state, metrics)``; metrics: ``feasible_fraction ()``, ``best (m,)``,
-      ``n_evals ()``, and with ``ref_point`` either ``hypervolume ()`` (JAX backend) or
-      ``front_F (N, m)`` / ``front_mask (N,)`` (host backend; see :func:`finalize_history`).
+      ``min_violation ()``, ``n_evals ()``, and with ``ref_point`` either ``hypervolume ()``
+      (JAX backend) or ``front_F (N, m)`` / ``front_mask (N,)`` (host backend; see
+      :func:`finalize_history`).
     """
     _check_config(config)
     d = _check_bounds(lower, upper)

@@ -1,8 +1,8 @@
 """The three objectives and the constraint violation of a gait (seed section 3.2).
 
 `evaluate_one` scores one gait from its plan; `evaluate` is its jitted vmap over a population.
-Definitions: docs/gait_model.md. Everything stays finite for any finite parameters: infeasible
-gaits are flagged by a positive violation, never by NaN.
+Definitions: docs/gait_model.md. Infeasible gaits are flagged by a positive violation, never by
+NaN: parameters outside the model's domain (non-finite, or finite but absurd) score +inf.
 """
 
 from __future__ import annotations
@@ -15,7 +15,13 @@ import numpy as np
 
 from naogait_jax import fused, robot, xla_options
 from naogait_jax import sharding as shd
-from naogait_jax.params import DEFAULT_CONFIG, GaitConfig, GaitParams, bounds_arrays
+from naogait_jax.params import (
+    DEFAULT_CONFIG,
+    PARAM_BOUNDS,
+    GaitConfig,
+    GaitParams,
+    bounds_arrays,
+)
 from naogait_jax.plan import GaitPlan, _plan, walk_state_on
 from naogait_jax.trajectory import is_steady, sample_time, steady_mask, timeline
 
@@ -45,6 +51,29 @@ def _sagittal(x: Array) -> Array:
 H_MIN = 1e-3  # [m] F_v = T / max(H, H_MIN) keeps H = 0 finite
 _LENGTH_SCALE = 0.01  # [m] violation lengths are counted in centimetres
 _SPEED_SCALE = 0.01  # [m/s] and walking speeds in centimetres a second
+
+
+def reference_point(config: GaitConfig = DEFAULT_CONFIG) -> np.ndarray:
+    """(3,) [S m, E J, F_v s/m] the gait problem's hypervolume reference point, fixed by its
+    bounds and constraints, so that the hypervolumes of runs (other seeds, other optimisers)
+    compare. Every feasible gait lies below it in each objective:
+
+    - S: the planned and the ideal ZMP both lie in the support polygon (the zmp constraint;
+      the ideal ZMP is a blend of the sole centres), so each sample's distance is at most the
+      polygon's diameter: both soles, the feet `foot_separation` apart and up to 2 H_max in x;
+      S sums `samples_per_step` samples a step;
+    - E: every sagittal joint within its torque and speed limits (the torque and speed
+      constraints) for a whole step of the longest period;
+    - F_v = T / H <= 1 / min_speed (the walk_speed constraint), else T_max / H_MIN.
+    """
+    lo, hi = PARAM_BOUNDS
+    length = 2.0 * hi.H + robot.SOLE_LENGTH
+    width = config.foot_separation + robot.SOLE_WIDTH
+    S = config.samples_per_step * float(np.hypot(length, width))
+    work = np.tile(robot.JOINT_STALL_TORQUE * robot.JOINT_MAX_SPEED, 2)[SAGITTAL]
+    E = float(np.sum(work)) * hi.T
+    F_v = 1.0 / config.min_speed if config.min_speed > 0 else hi.T / H_MIN
+    return np.array([S, E, min(F_v, hi.T / H_MIN)])
 
 
 class Evaluation(NamedTuple):
@@ -129,6 +158,10 @@ def finish_scores(params: GaitParams, terms: SampleTerms, config: GaitConfig) ->
         walk_speed=walk_speed,
     )
     violation = sum(terms_by_name.values())
+    # Parameters far outside the model's domain (NaN or inf, or finite but absurd: T ~ 3e6 s,
+    # H ~ 3e11 m) overflow somewhere in the plan and leave a NaN term; such a gait is infeasible,
+    # and a NaN would compare False both ways (v <= 0 and v > 0), so it is scored +inf.
+    violation = jnp.where(jnp.isnan(violation), jnp.inf, violation)
     diagnostics = dict(
         S_mean=dist_sum / steady_count,
         E_torque=torque_sum / steady_count,

@@ -117,6 +117,10 @@ class GaitConfig:
     min_speed: float = 0.03
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not np.isfinite(v):
+                raise ValueError(f"{f.name} must be a finite number, got {v}")
         if not 0.0 < self.double_support_fraction < 1.0:
             raise ValueError("double_support_fraction must lie in (0, 1)")
         if self.n_steps < 2:

@@ -1,8 +1,9 @@
 """Dynamic verification of planned gaits in MuJoCo: batched MJX rollouts and a native CPU path.
 
 `simulate(params)` walks every gait of a batch in the MuJoCo model (models/nao_lower.xml), from
-the planned initial pose, with the planned joint angles fed to the position actuators at the NAO
-control rate (100 Hz), and scores the rollout (`SimMetrics`). Three backends run the same physics:
+the planned initial pose, with servo commands at the NAO control rate (100 Hz): by default the
+planned angles with the planned load fed forward (`naogait_jax.servo`; docs/simulation.md), and
+scores the rollout (`SimMetrics`, with the "walks" verdict). Three backends run the same physics:
 
 - "mjx": one jit-compiled function, `jax.vmap` over gaits of a `lax.scan` over control ticks with
   an inner `lax.scan` over the physics substeps of a tick (float32 unless x64 is on);
@@ -17,7 +18,9 @@ shared exactly. What is read from the physics comes from MuJoCo sensors added to
 `sim_model` (actuator forces, sole positions, the sole-floor contacts), which both backends
 compute alike.
 
-Control: the reference is the plan sampled at the control ticks t_k = k / control_rate.
+Control: the reference is the plan's servo commands sampled at the control ticks
+t_k = k / control_rate (with controller "feedforward+balance" moved at each tick by the torso's
+attitude).
 interpolation="hold" (default) keeps ctrl = q_plan(t_k) over [t_k, t_k+1) (zero-order hold, as
 NAO's 10 ms joint command cycle does); "linear" interpolates q_plan(t_k) -> q_plan(t_k+1) over
 the physics substeps of the tick.
@@ -555,8 +558,25 @@ _WARP_MISSING = (
 WARP_GRAPH_MODES = ("WARP_STAGED", "WARP", "JAX", "WARP_STAGED_EX", "NONE")
 
 
+def _import_mjx():
+    """mujoco.mjx, imported without the lines its Warp module prints when the optional warp-lang
+    is absent ("Failed to import warp: ..."): a user who did not ask for Warp sees nothing."""
+    import contextlib
+    import importlib.util
+    import io
+    import sys
+
+    if "mujoco.mjx" not in sys.modules and importlib.util.find_spec("warp") is None:
+        with contextlib.redirect_stdout(io.StringIO()):
+            from mujoco import mjx
+    from mujoco import mjx
+
+    return mjx
+
+
 def warp_available() -> bool:
     """Whether MJX's MuJoCo Warp implementation can run here (warp-lang importable)."""
+    _import_mjx()
     try:
         from mujoco.mjx.warp import WARP_INSTALLED
     except ImportError:
@@ -603,8 +623,7 @@ def mjx_model(m: mujoco.MjModel, impl: str = "jax", graph_mode: str | None = Non
     part of XLA's own CUDA graph of the loop body, which the rollout (`_mjx_fn`) asks for.
     On a CPU Warp takes MJX's choice (JAX's, the only one there).
     """
-    from mujoco import mjx
-
+    mjx = _import_mjx()
     if impl != "warp":
         return mjx.put_model(m, device=device, impl=impl)
     if not warp_available():
@@ -623,8 +642,7 @@ def mjx_model(m: mujoco.MjModel, impl: str = "jax", graph_mode: str | None = Non
 def mjx_data(m: mujoco.MjModel, mx, n: int):
     """One gait's MJX Data for the MJX model mx (`mjx_model(m, impl)`), to be vmapped
     over n gaits. Warp's contact buffer spans the whole batch, so it is sized for n gaits."""
-    from mujoco import mjx
-
+    mjx = _import_mjx()
     if mx.impl != mjx.Impl.WARP:
         return mjx.make_data(mx)
     return mjx.make_data(
@@ -654,8 +672,7 @@ def _mjx_fn(
     buffer addresses, a tick's substeps are also unrolled, as MJX's own testspeed unrolls its
     steps, so that the addresses repeat from tick to tick.
     """
-    from mujoco import mjx
-
+    mjx = _import_mjx()
     mx = mjx_model(m, impl, graph_mode)
     on_gpu = impl == "warp" and jax.devices()[0].platform != "cpu"
     xla_graphs = on_gpu and graph_mode in ("WARP", "JAX")

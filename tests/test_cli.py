@@ -288,6 +288,11 @@ def test_bad_arguments_exit_2_with_one_line(args, tmp_path, capsys):
         ({"nsga2": {"crossover_prob": 1.5}}, "crossover_prob"),
         ({"ref_point": [1, 2]}, "ref_point"),
         ([1, 2], "JSON object"),
+        ({"gait": {"zmp_margin": float("nan")}}, "gait.zmp_margin must be a finite number"),
+        ({"gait": {"min_speed": float("inf")}}, "gait.min_speed must be a finite number"),
+        ({"ref_point": [1, float("nan"), 2]}, "ref_point must hold finite numbers"),
+        ({"export": {"servo_kp": [1.0] * 11}}, "export.servo_kp must be 12 finite numbers"),
+        ({"gait": {"min_clearance": 0.03}}, "min_clearance must not exceed"),
     ],
 )
 def test_bad_config_files_exit_2(config, words, tmp_path, capsys):
@@ -449,3 +454,115 @@ def test_format_value_is_shortest_round_trip():
     assert float(io.format_value(np.float32(1 / 3))) == np.float32(1 / 3)
     assert io.format_value(np.float64(np.inf)) == "inf"
     assert io.format_value(np.int32(4)) == "4"
+
+
+# ----------------------------------------------------------------------------- one run a folder
+
+
+def _copy_run(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns(io.LOCK_NAME))
+    return dst
+
+
+def test_a_folder_in_use_is_refused_and_a_dead_holder_never_blocks(tmp_path, capsys):
+    out = tmp_path / "busy"
+    out.mkdir()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1], 'a+'); "
+         "fcntl.flock(f, fcntl.LOCK_EX); f.write('pid 4242 on testhost'); f.flush(); "
+         "print('locked', flush=True); time.sleep(120)", str(out / io.LOCK_NAME)],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert cli.main(["--out", str(out), "--gens", "1"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "in use by another run" in err, err
+        assert "pid 4242 on testhost" in err
+        assert not (out / io.CONFIG_FILE).exists()  # nothing written
+    finally:
+        holder.kill()  # as kill -9 would: the kernel drops its lock
+        holder.wait()
+    args = cli.build_parser(list_baselines=False).parse_args(["--out", str(out)])
+    assert cli._lock_out(args) == out  # the stale lock file does not block
+    assert str(os.getpid()) in (out / io.LOCK_NAME).read_text()
+
+
+def test_a_refused_resume_rewrites_nothing(tmp_path, full_run, capsys):
+    out = _copy_run(full_run, tmp_path / "done")
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert cli.main(["--resume", "--out", str(out), "--gens", "2"]) == 2  # it ran 4
+    assert "past --gens" in capsys.readouterr().err
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert after == before
+
+
+def _drop_key(path: Path, key: str) -> None:
+    arrays, meta = io.load_checkpoint(path)
+    del arrays[key]
+    io.save_checkpoint(path, arrays, meta)
+
+
+@pytest.mark.parametrize(
+    "damage, words",
+    [
+        (lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]), "damaged or truncated"),
+        (lambda p: p.write_bytes(b""), "empty file"),
+        (lambda p: p.write_bytes(np.random.default_rng(0).bytes(5000)), "not an NPZ file"),
+        (lambda p: _drop_key(p, "state_X"), "incomplete (no state_X)"),
+        (lambda p: p.unlink(), "is missing"),
+    ],
+)
+def test_a_damaged_checkpoint_gets_one_line(damage, words, tmp_path, full_run, capsys):
+    out = _copy_run(full_run, tmp_path / "run")
+    (out / io.CHECKPOINT_PREV_FILE).unlink()
+    damage(out / io.CHECKPOINT_FILE)
+    assert cli.main(["--resume", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and words in err and "checkpoint.npz" in err, err
+    assert "Traceback" not in err
+
+
+def test_a_damaged_checkpoint_resumes_from_the_previous_one(tmp_path, full_run):
+    out = _copy_run(full_run, tmp_path / "run")
+    _, prev = io.load_checkpoint(out / io.CHECKPOINT_PREV_FILE)
+    assert prev["generation"] == 2  # checkpoints every 2 of 4 generations: the one before
+    (out / io.CHECKPOINT_FILE).write_bytes(b"")
+    r = run_cli(["--resume", "--out", out, "--quiet"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "resuming from the previous checkpoint" in r.stderr and "generation 2" in r.stderr
+    assert (out / io.PARETO_FILE).read_bytes() == (full_run / io.PARETO_FILE).read_bytes()
+
+
+# ----------------------------------------------------------------------------- output
+
+
+def test_history_has_min_violation_every_generation(full_run):
+    header, rows = read_rows(full_run / io.HISTORY_FILE)
+    col = header.index("min_violation")
+    assert rows and all(np.isfinite(float(r[col])) for r in rows), [r[col] for r in rows]
+
+
+def test_summary_is_short_and_lists_only_what_was_written(tmp_path, full_run, capsys):
+    out = _copy_run(full_run, tmp_path / "again")
+    assert cli.main(["--resume", "--out", str(out), "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    before_table = text.split("Pareto set:")[0]
+    assert "{" not in before_table and len(before_table.strip().splitlines()) <= 2, before_table
+    assert "every setting in" in before_table
+    assert "plots/*.png" not in text and "best_gait_commands.csv" in text
+
+
+def test_more_cpu_devices_than_cores_warns(monkeypatch):
+    import jax
+
+    class FakeCPU:
+        platform = "cpu"
+
+    monkeypatch.setattr(jax, "devices", lambda *a: [FakeCPU()] * 4)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    devices, note = cli.choose_devices(4, 12)
+    assert len(devices) == 4 and "more devices than cores" in note and "--devices 2" in note
+    assert cli.choose_devices(2, 12)[1] is None

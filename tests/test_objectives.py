@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import runpy
 from pathlib import Path
 
@@ -157,3 +158,71 @@ def test_gradient_matches_finite_differences():
 def test_research_example_runs():
     path = Path(__file__).resolve().parent.parent / "docs" / "examples" / "research_api.py"
     runpy.run_path(str(path), run_name="__main__")
+
+
+def test_violation_positive_never_nan_outside_the_domain():
+    """Absurd finite parameters and non-finite ones are infeasible: a positive violation (or
+    +inf), never NaN, so that both `v <= 0` and `v > 0` answer."""
+    base = np.asarray(SEED_TABLE5._replace(Z1=0.02).to_array(), np.float32)
+    rows = []
+    for i, v in ((0, 3e6), (1, 3e11), (2, 6e12), (4, 6e12), (5, 6e12)):
+        x = base.copy()
+        x[i] = v
+        rows.append(x)
+    rows.append(np.full(6, 1e30, np.float32))
+    for v in (np.nan, np.inf, -np.inf):
+        x = base.copy()
+        x[0] = v
+        rows.append(x)
+        x = base.copy()
+        x[3] = v
+        rows.append(x)
+    ev = objectives.evaluate(GaitParams.from_array(np.stack(rows)), SMALL)
+    v = np.asarray(ev.violation)
+    assert not np.any(np.isnan(v)), v
+    assert np.all(v > 0), v
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("zmp_margin", float("nan")), ("gravity", float("inf")), ("min_speed", float("nan")),
+     ("min_clearance", -0.001), ("min_clearance", 0.021)],
+)  # fmt: skip
+def test_config_rejects_non_finite_and_unreachable_values(field, value):
+    with pytest.raises(ValueError, match=field):
+        GaitConfig(**{field: value})
+
+
+def test_clearance_and_speed_floors_match_the_reference():
+    """A gait that lifts its foot 5 mm and walks at 0.014 m/s: the JAX terms against the
+    reference's (which measures the swing foot's path at mid-swing), and 0 under SEED_CONFIG."""
+    from naogait_jax.params import SEED_CONFIG
+
+    g = SEED_TABLE5._replace(Z1=0.005, H=0.01)
+    ev = objectives.evaluate(g, SMALL)
+    ref = reference.evaluate_details(np.asarray(g), dataclasses.asdict(SMALL))
+    assert float(ev.diagnostics["clearance"][0]) == pytest.approx(ref["clearance"], rel=1e-5)
+    assert float(ev.diagnostics["walk_speed"][0]) == pytest.approx(ref["walk_speed"], rel=1e-5)
+    assert ref["clearance"] == pytest.approx((0.015 - 0.005) / 0.01)
+    assert ref["walk_speed"] == pytest.approx((0.03 - 0.01 / 0.7) / 0.01)
+    seed = objectives.evaluate(g, SEED_CONFIG)
+    assert float(seed.diagnostics["clearance"][0]) == 0.0
+    assert float(seed.diagnostics["walk_speed"][0]) == 0.0
+
+
+def test_reference_point_bounds_every_feasible_gait():
+    """The problem's hypervolume reference point lies beyond every feasible gait's objectives
+    (so it is one point for all runs): 20 gaits of a default front and the fastest of the
+    bounds' corners that stay feasible."""
+    from naogait_jax.params import DEFAULT_CONFIG
+
+    front = Path(__file__).parent / "data" / "front_sample.csv"
+    x = np.loadtxt(front, delimiter=",", skiprows=1).astype(np.float32)
+    ev = objectives.evaluate(GaitParams.from_array(x), DEFAULT_CONFIG)
+    feasible = np.asarray(ev.violation) <= 0
+    assert feasible.sum() >= 15
+    ref = objectives.reference_point(DEFAULT_CONFIG)
+    F = np.asarray(ev.objectives)[feasible]
+    assert np.all(F < ref)
+    assert ref[2] == pytest.approx(1.0 / DEFAULT_CONFIG.min_speed)
+    np.testing.assert_array_equal(ref, objectives.reference_point(DEFAULT_CONFIG))  # fixed

@@ -412,3 +412,35 @@ def test_walking_representative() -> None:
     assert i in (1, 4) and walks[i]  # a walking Pareto gait, never the planner's
     assert verify.walking_representative(gaits, np.array([True] * 5)) == 0  # it walks: kept
     assert verify.walking_representative(gaits, np.zeros(5, bool)) is None
+
+
+def test_exported_commands_are_what_the_simulation_sends() -> None:
+    from naogait_jax import io, servo
+    from naogait_jax.params import DEFAULT_CONFIG
+
+    x = FRONT_GAIT.copy()
+    x[2] = LIFT
+    rep = io.gait_report(x, DEFAULT_CONFIG)
+    cmd = io.servo_command_trajectory(rep)  # (K, 12) at 100 Hz
+    ref = sim._reference(GaitParams(*x[:, None]), DEFAULT_CONFIG, 100.0, 0.0, sim.sim_model())
+    k = min(len(cmd), ref.ctrl.shape[1])
+    assert k > 500
+    np.testing.assert_allclose(cmd[:k], ref.ctrl[0, :k], atol=2e-5)  # [rad], float32 plans
+    q = rep["traj"]["q"]
+    assert np.abs(cmd - q).max() > math.radians(1.0)  # the load is fed forward ...
+    kp, b = servo.servo_gains()
+    stiff = io.servo_command_trajectory(rep, kp=2 * kp, damping=b)  # ... through the gains
+    lo, hi = sim.robot.JOINT_LIMITS.T
+    inside = (cmd > lo + 1e-3) & (cmd < hi - 1e-3)
+    np.testing.assert_allclose((stiff - q)[inside], (cmd - q)[inside] / 2, atol=1e-9)
+
+
+@pytest.mark.skipif(sim.warp_available(), reason="the message is about warp-lang being absent")
+def test_no_warp_message_without_the_warp_extra() -> None:
+    import subprocess
+    import sys
+
+    code = "from naogait_jax import sim; sim.warp_available(); sim.mjx_model(sim.sim_model())"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "warp" not in (r.stdout + r.stderr).lower(), r.stdout + r.stderr
