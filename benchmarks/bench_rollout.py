@@ -130,11 +130,18 @@ def bench_mjx(
     }
 
 
-def bench_simulate(n: int, on_gpu: bool, impls: list[str], graph_modes: list[str]) -> list[dict]:
+def bench_simulate(
+    n: int,
+    on_gpu: bool,
+    impls: list[str],
+    graph_modes: list[str],
+    controllers: tuple[str, ...] = ("feedforward",),
+) -> list[dict]:
     """Wall time of sim.simulate() for n random in-bounds gaits (10 steady steps) with MJX on a GPU
     (each of `impls`: "jax" is backend "mjx", "warp" backend "warp" in each of `graph_modes`),
-    native on a CPU: the first call (plan and MJX compilation included) and a second, warm one.
-    Each Warp graph mode's metrics are compared with the first one's (they run the same kernels).
+    native on a CPU, under each of `controllers`: the first call (plan and MJX compilation
+    included) and a second, warm one. Each Warp graph mode's metrics are compared with the
+    first one's (they run the same kernels).
     """
     from bench_solver import compare
 
@@ -152,15 +159,17 @@ def bench_simulate(n: int, on_gpu: bool, impls: list[str], graph_modes: list[str
             for backend in ({"jax": "mjx"}.get(i, i) for i in impls)
             for mode in (graph_modes if backend == "warp" else [None])
         ]
+    runs = [(b, mode, c) for b, mode in runs for c in controllers]
     first_warp = first_mode = None
-    for backend, mode in runs:
+    for backend, mode, controller in runs:
         times = []
         for _ in range(2):
             t0 = time.perf_counter()
-            m = simulate(p, backend=backend, warp_graph_mode=mode)
+            m = simulate(p, backend=backend, warp_graph_mode=mode, controller=controller)
             times.append(time.perf_counter() - t0)
         r = {
             "backend": backend,
+            "controller": controller,
             "warp_graph_mode": mode,
             "n_gaits": n,
             "first_s": times[0],
@@ -182,7 +191,8 @@ def bench_simulate(n: int, on_gpu: bool, impls: list[str], graph_modes: list[str
                 )
         out.append(r)
         print(
-            f"simulate {backend:6s} {mode or '':12s} {n} gaits: first {times[0]:.1f} s, warm "
+            f"simulate {backend:6s} {mode or '':12s} {controller} {n} gaits: first "
+            f"{times[0]:.1f} s, warm "
             f"{times[1]:.1f} s ({r['gaits_per_s']:.1f} gaits/s; {r['fell']} fell){against}"
         )
     return out
@@ -296,6 +306,13 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also count the work of one MJX step (XLA's flops, the solver's loops unrolled)",
     )
+    ap.add_argument(
+        "--controller",
+        nargs="+",
+        default=["feedforward"],
+        choices=("feedforward", "position", "feedforward+balance"),
+        help="with --simulate: the controllers to time (sim.simulate's controller=)",
+    )
     ap.add_argument("--name", default=None)
     ap.add_argument("--out-dir", default=None, help="default benchmarks/results")
     args = ap.parse_args(argv)
@@ -373,7 +390,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{w['flops_at_max_iterations']:,.0f} with all {m.opt.iterations} iterations"
         )
     if args.simulate:
-        record["simulate"] = bench_simulate(args.simulate, on_gpu, args.impl, args.warp_graph_mode)
+        record["simulate"] = bench_simulate(
+            args.simulate, on_gpu, args.impl, args.warp_graph_mode, tuple(args.controller)
+        )
         write_record(name, record, out_dir)
     path = write_record(name, record, out_dir)
     print(f"wrote {path}")

@@ -1665,9 +1665,12 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         if rec is None or (rec.state is None and rec.es_result is None):
             _err("interrupted before the first generation finished; nothing to write")
             return 130
+        # A second Ctrl-C would land wherever Python is (a JAX gc callback prints its traceback)
+        # and could tear the results: the few seconds of writing go on, SIGTERM still stops.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         print(
             f"\n[{PROG}] interrupted: writing the results of generation {rec.generation} "
-            f"(resume with --resume --out {out})",
+            f"(resume with --resume --out {out}; Ctrl-C again is ignored until written)",
             file=sys.stderr,
         )
     _write_run_info(out, settings, rec, argv, cache)
@@ -1733,6 +1736,16 @@ def _compiles_pending() -> bool:
     return any(t.name.startswith("precompile-") and t.is_alive() for t in threading.enumerate())
 
 
+def _unlock(code: int) -> int:
+    """Release the results folder's lock (main() called from Python returns; a process that
+    ends drops it by itself)."""
+    global _LOCK
+    if _LOCK is not None:
+        _LOCK.close()
+        _LOCK = None
+    return code
+
+
 def _leave(code: int) -> int:
     """Exit now if a background compile is still running (leaving early: an error, Ctrl-C,
     --stop-after-gens): XLA aborts the interpreter's teardown under a compiling thread.
@@ -1760,7 +1773,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as e:  # argparse: --help (0) or a bad argument (2, one line)
         return int(e.code or 0) if not isinstance(e.code, str) else 2
-    leave = _leave if as_program else (lambda code: code)
+    leave = _leave if as_program else _unlock
+    sigint = signal.getsignal(signal.SIGINT)  # restored for a caller from Python
     if args.devices is not None:
         split_host(args.devices)
     try:
@@ -1778,6 +1792,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
             return leave(1)
         raise
+    finally:
+        if not as_program:
+            _unlock(0)
+            with contextlib.suppress(ValueError):  # outside the main thread: never changed
+                signal.signal(signal.SIGINT, sigint)
 
 
 if __name__ == "__main__":

@@ -492,11 +492,13 @@ def test_a_folder_in_use_is_refused_and_a_dead_holder_never_blocks(tmp_path, cap
 
 def test_a_refused_resume_rewrites_nothing(tmp_path, full_run, capsys):
     out = _copy_run(full_run, tmp_path / "done")
-    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    results = lambda: {
+        p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != io.LOCK_NAME
+    }
+    before = results()
     assert cli.main(["--resume", "--out", str(out), "--gens", "2"]) == 2  # it ran 4
     assert "past --gens" in capsys.readouterr().err
-    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
-    assert after == before
+    assert results() == before
 
 
 def _drop_key(path: Path, key: str) -> None:
@@ -517,8 +519,8 @@ def _drop_key(path: Path, key: str) -> None:
 )
 def test_a_damaged_checkpoint_gets_one_line(damage, words, tmp_path, full_run, capsys):
     out = _copy_run(full_run, tmp_path / "run")
-    (out / io.CHECKPOINT_PREV_FILE).unlink()
     damage(out / io.CHECKPOINT_FILE)
+    (out / io.CHECKPOINT_PREV_FILE).unlink(missing_ok=True)  # (a rewrite makes one)
     assert cli.main(["--resume", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and words in err and "checkpoint.npz" in err, err
@@ -566,3 +568,29 @@ def test_more_cpu_devices_than_cores_warns(monkeypatch):
     devices, note = cli.choose_devices(4, 12)
     assert len(devices) == 4 and "more devices than cores" in note and "--devices 2" in note
     assert cli.choose_devices(2, 12)[1] is None
+
+
+def test_two_ctrl_c_leave_no_traceback(tmp_path, small_config):
+    out = tmp_path / "twice"
+    args = ["--pop", "12", "--gens", "1000000", "--checkpoint-every", "2", "--chunk", "2"]
+    proc = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *args, "--config", str(small_config), "--out", str(out),
+         "--quiet", "--no-plots"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.time() + 600
+        while time.time() < deadline and proc.poll() is None:
+            if (out / io.CHECKPOINT_FILE).exists():
+                break
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.3)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "Exception ignored" not in err, err[-3000:]

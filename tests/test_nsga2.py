@@ -287,7 +287,7 @@ def test_result_fields_and_determinism() -> None:
     assert r1.X.shape == (_POP, 5) and r1.F.shape == (_POP, 2) and r1.rank.shape == (_POP,)
     assert r1.X.dtype == jnp.float32
     h = r1.history
-    assert set(h) == {"hypervolume", "feasible_fraction", "best", "n_evals"}
+    assert set(h) == {"hypervolume", "feasible_fraction", "best", "min_violation", "n_evals"}
     assert h["hypervolume"].shape == (_GENS,) and h["best"].shape == (_GENS, 2)
     np.testing.assert_array_equal(h["n_evals"], _POP + _POP * np.arange(1, _GENS + 1))
     assert int(r1.state.generation) == _GENS
