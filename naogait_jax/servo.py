@@ -81,14 +81,14 @@ class BalanceGains(NamedTuple):
     joints of both legs are moved by gain * tilt + rate_gain * tilt rate, the torso's tilt
     [rad] and rate [rad/s] measured about the world-fixed forward (roll) and lateral (pitch)
     axes (the IMU's angle and gyro). Units: rad/rad and rad/(rad/s); positive gains push the
-    torso back upright. The defaults were chosen on the sensitivity table (docs/simulation.md):
+    torso back upright. The defaults were chosen on the sensitivity table (docs/results.md):
     hip roll feedback did not help there, so it is off."""
 
     ankle_pitch: float = 0.3
     ankle_pitch_rate: float = 0.03
     ankle_roll: float = 0.3
     ankle_roll_rate: float = 0.03
-    hip_pitch: float = 0.3
+    hip_pitch: float = 0.5
     hip_pitch_rate: float = 0.03
     hip_roll: float = 0.0
     hip_roll_rate: float = 0.0

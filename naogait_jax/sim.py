@@ -718,7 +718,7 @@ def _mjx_fn(
                 off = servo.balance_offsets(
                     jnp, d.qpos[r + 3 : r + 7], d.qvel[v + 3 : v + 6], balance
                 )
-                u01 = u01 + off.astype(u01.dtype)[None]
+                u01 = tuple(u + off.astype(u.dtype) for u in u01)
             (d, acc, _, _), _ = jax.lax.scan(
                 substep,
                 (d, acc, u01[0], u01[1]),
@@ -1036,6 +1036,7 @@ def simulate(
             sharding,
             impl,
             warp_graph_mode,
+            balance,
         )
     obs0 = _initial_obs(m, qpos0, ref.ctrl[:, 0], record_qpos)
     obs = {k: np.concatenate([obs0[k][:, None], v], axis=1) for k, v in obs.items()}

@@ -444,3 +444,45 @@ def test_no_warp_message_without_the_warp_extra() -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "warp" not in (r.stdout + r.stderr).lower(), r.stdout + r.stderr
+
+
+def test_balance_feedback_zero_gains_is_the_open_loop_and_rights_a_forward_torso() -> None:
+    from naogait_jax import servo
+
+    gaits = np.loadtxt(Path(__file__).parent / "data" / "front_sample.csv", delimiter=",",
+                       skiprows=1)[[0, 3]]  # fmt: skip
+    p = GaitParams(*gaits.T)
+    lean = sim.ModelError(torso_com=(0.010, 0.0, 0.0))  # 10 mm further forward than planned
+    ff = sim.simulate(p, steady_steps=4, backend="native", model_error=lean)
+    zero = servo.BalanceGains(*([0.0] * len(servo.BalanceGains._fields)))
+    same = sim.simulate(
+        p, steady_steps=4, backend="native", model_error=lean,
+        controller="feedforward+balance", balance_gains=zero,
+    )  # fmt: skip
+    for name in ("forward_speed", "joint_rmse", "swing_load", "net_slip", "energy"):
+        # (tick by tick the solver starts each tick without its warm start: rounding only)
+        np.testing.assert_allclose(getattr(same, name), getattr(ff, name), rtol=1e-6, err_msg=name)
+    bal = sim.simulate(
+        p, steady_steps=4, backend="native", model_error=lean, controller="feedforward+balance"
+    )
+    assert not ff.walks.any() and bal.walks.all()
+    nominal = sim.simulate(p, steady_steps=4, backend="native")
+    nominal_bal = sim.simulate(
+        p, steady_steps=4, backend="native", controller="feedforward+balance"
+    )
+    assert nominal.walks.all() and nominal_bal.walks.all()
+    assert np.all(np.abs(nominal_bal.forward_speed / nominal.forward_speed - 1) < 0.02)
+
+
+@pytest.mark.slow
+def test_mjx_balance_feedback_agrees_with_native() -> None:
+    gaits = np.loadtxt(Path(__file__).parent / "data" / "front_sample.csv", delimiter=",",
+                       skiprows=1)[[0, 10]]  # fmt: skip
+    p = GaitParams(*gaits.T)
+    kw = dict(steady_steps=2, controller="feedforward+balance",
+              model_error=sim.ModelError(torso_com=(0.010, 0.0, 0.0)))  # fmt: skip
+    a = sim.simulate(p, backend="native", **kw)
+    b = sim.simulate(p, backend="mjx", **kw)
+    np.testing.assert_array_equal(a.walks, b.walks)
+    np.testing.assert_allclose(b.forward_speed, a.forward_speed, atol=3e-3)
+    np.testing.assert_allclose(b.joint_rmse, a.joint_rmse, atol=ATOL_RMSE)
