@@ -24,7 +24,8 @@ import numpy as np
 from naogait_jax import model
 
 CONTROLLERS = ("feedforward", "position", "feedforward+balance")
-"""`sim.simulate`'s controllers: "feedforward" (default) and "position" (the plan as command)."""
+"""`sim.simulate`'s controllers: "feedforward" (default), "position" (the plan as the command)
+and "feedforward+balance" (the feed-forward plus torso-attitude feedback, `BalanceGains`)."""
 
 HIP_YAW_PITCH = (0, 6)  # JOINTS indices of the tied pair
 
@@ -94,10 +95,15 @@ class BalanceGains(NamedTuple):
     hip_roll_rate: float = 0.0
 
 
-# JOINTS indices fed by the balance feedback, and the sign that rights the torso (NAO's sign
-# conventions: pitch joints alike on both legs, roll joints alike too, as both rotate about x).
-_BALANCE_PITCH = {"ankle": (4, 10), "hip": (2, 8)}
-_BALANCE_ROLL = {"ankle": (5, 11), "hip": (1, 7)}
+# The joints the balance feedback moves, by (gain field, tilt axis). One sign rights the torso on
+# both legs: the pitch joints of the two legs turn alike (NAO's conventions), and so do the roll
+# joints (both about x).
+_BALANCE_JOINTS = {
+    ("ankle_pitch", "pitch"): [4, 10],
+    ("hip_pitch", "pitch"): [2, 8],
+    ("ankle_roll", "roll"): [5, 11],
+    ("hip_roll", "roll"): [1, 7],
+}
 
 
 def balance_offsets(xp, quat, angvel, gains: BalanceGains):
@@ -109,18 +115,15 @@ def balance_offsets(xp, quat, angvel, gains: BalanceGains):
     # enough at the few degrees a walk shows; rates from the gyro (torso frame ~ world frame).
     up_x = 2.0 * (x * z + w * y)
     up_y = 2.0 * (y * z - w * x)
-    pitch, roll = xp.arcsin(xp.clip(up_x, -1.0, 1.0)), -xp.arcsin(xp.clip(up_y, -1.0, 1.0))
-    roll_rate, pitch_rate = angvel[..., 0], angvel[..., 1]
-    cols = []
-    for j in range(12):
-        v = xp.zeros_like(w)
-        for part, idx in _BALANCE_PITCH.items():
-            if j in idx:
-                g, d = getattr(gains, f"{part}_pitch"), getattr(gains, f"{part}_pitch_rate")
-                v = g * pitch + d * pitch_rate
-        for part, idx in _BALANCE_ROLL.items():
-            if j in idx:
-                g, d = getattr(gains, f"{part}_roll"), getattr(gains, f"{part}_roll_rate")
-                v = g * roll + d * roll_rate
-        cols.append(v)
-    return xp.stack(cols, axis=-1)
+    tilt = {
+        "pitch": (xp.arcsin(xp.clip(up_x, -1.0, 1.0)), angvel[..., 1]),
+        "roll": (-xp.arcsin(xp.clip(up_y, -1.0, 1.0)), angvel[..., 0]),
+    }
+    out = 0.0
+    for (name, axis), joints in _BALANCE_JOINTS.items():
+        angle, rate = tilt[axis]
+        on = np.zeros(12)
+        on[joints] = 1.0
+        gain, rate_gain = getattr(gains, name), getattr(gains, f"{name}_rate")
+        out = out + xp.asarray(on, angle.dtype) * (gain * angle + rate_gain * rate)[..., None]
+    return out
