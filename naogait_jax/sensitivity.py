@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from naogait_jax import servo, sim
+from naogait_jax import servo, sim, verify
 from naogait_jax.params import GaitConfig, GaitParams
 
 # The perturbations docs/results.md reports: (label, ModelError).
@@ -53,17 +53,17 @@ def sensitivity(
     rows = []
     for label, err in cases:
         m = sim.simulate(p, config, model_error=err, **sim_kwargs)
-        med = lambda v: float(np.median(v[np.isfinite(v)])) if np.isfinite(v).any() else None
+        v = verify.walk_summary(m, list(range(len(X))))  # NaN medians where nothing is finite
         rows.append(
             {
                 "case": label,
                 **err._asdict(),
                 "n": len(X),
-                "walk": int(m.walks.sum()),
-                "fell": int(m.fell.sum()),
-                "median_speed_ratio": med(m.speed_ratio),
-                "median_swing_load": med(m.swing_load),
-                "median_net_slip_m": med(m.net_slip),
+                "walk": v["n_walk"],
+                "fell": v["n_fell"],
+                "median_speed_ratio": v["median_speed_ratio"],
+                "median_swing_load": v["median_swing_load"],
+                "median_net_slip_m": v["median_net_slip"],
                 "walks": m.walks.astype(int).tolist(),
             }
         )
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     import sys
     from pathlib import Path
 
-    from naogait_jax import io, verify
+    from naogait_jax import io
 
     ap = verify._Parser(description="The walks verdict under model errors (naogait_jax).")
     ap.add_argument("results_dir")
