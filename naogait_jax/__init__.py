@@ -21,7 +21,7 @@ from naogait_jax.kinematics import (
     leg_ik_reach,
     whole_body_com,
 )
-from naogait_jax.nsga2 import SEED_PRESET, NSGA2Config, NSGA2Result, nsga2
+from naogait_jax.nsga2 import DEFAULT_PRESET, PRESETS, SEED_PRESET, NSGA2Config, NSGA2Result, nsga2
 from naogait_jax.objectives import (
     OBJECTIVE_NAMES,
     OBJECTIVE_UNITS,
@@ -78,6 +78,8 @@ __all__ = [
     "OBJECTIVE_UNITS",
     "PARAM_BOUNDS",
     "PARAM_NAMES",
+    "DEFAULT_PRESET",
+    "PRESETS",
     "SEED_PRESET",
     "SEED_CONFIG",
     "SEED_TABLE5",

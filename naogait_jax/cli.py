@@ -1,11 +1,13 @@
 """The command line: optimise NAO gaits and write a results folder (``naogait-run-ga``).
 
-``python scripts/run_ga.py --pop 100`` runs the seed's preset (NSGA-II, 100 generations,
-crossover 0.7, mutation 0.01 per gene, generation gap 0.95) on the gait problem and writes the
-folder described in :mod:`naogait_jax.io`. This is the only place where the problem-agnostic
+``python scripts/run_ga.py --pop 100`` runs NSGA-II with the default preset
+(:data:`naogait_jax.nsga2.DEFAULT_PRESET`; ``--preset seed`` gives the thesis' crossover 0.7,
+mutation 0.01 per gene, generation gap 0.95) on the gait problem and writes the folder described
+in :mod:`naogait_jax.io`. This is the only place where the problem-agnostic
 optimisers (nsga2, refine, hybrid, es) meet the gait model.
 
-Settings come from three layers, later ones winning: the defaults (:class:`RunSettings`), a JSON
+Settings come from three layers, later ones winning: the defaults (:class:`RunSettings`, or the
+``--preset``'s NSGA-II settings, population and generations), a JSON
 file (``--config``; sections ``gait`` = :class:`naogait_jax.params.GaitConfig`, ``nsga2`` =
 :class:`naogait_jax.nsga2.NSGA2Config`, ``refine``, ``hybrid``, ``es``; unknown keys are an
 error), and the command-line options. The resolved settings are printed and saved as
@@ -160,9 +162,9 @@ class ESSettings:
 
 
 def _default_nsga2():
-    from naogait_jax.nsga2 import SEED_PRESET
+    from naogait_jax.nsga2 import DEFAULT_PRESET
 
-    return SEED_PRESET.config
+    return DEFAULT_PRESET.config
 
 
 def _default_gait():
@@ -171,10 +173,10 @@ def _default_gait():
     return GaitConfig()
 
 
-def _seed_preset():
-    from naogait_jax.nsga2 import SEED_PRESET
+def _default_preset():
+    from naogait_jax.nsga2 import DEFAULT_PRESET
 
-    return SEED_PRESET
+    return DEFAULT_PRESET
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,8 +191,8 @@ class RunSettings:
     """
 
     algo: str = "nsga2"
-    pop_size: int = dataclasses.field(default_factory=lambda: _seed_preset().pop_size)
-    generations: int = dataclasses.field(default_factory=lambda: _seed_preset().generations)
+    pop_size: int = dataclasses.field(default_factory=lambda: _default_preset().pop_size)
+    generations: int = dataclasses.field(default_factory=lambda: _default_preset().generations)
     seed: int = 0
     checkpoint_every: int = 10
     chunk: int = 5
@@ -382,8 +384,8 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
         description=(
             "Optimise NAO walking gaits (S stability, E energy, F_v = T/H speed) and write a "
             "results folder: config, Pareto set, history, the representative gait exported for "
-            "NAOqi, plots, checkpoints. Defaults: the seed's preset (NSGA-II, pop 100, 100 "
-            "generations, crossover 0.7, mutation 0.01, generation gap 0.95)."
+            "NAOqi, plots, checkpoints. Defaults: NSGA-II, pop 100, 100 generations, SBX 0.9 "
+            "(eta 2), every gene mutated (eta 20); --preset seed gives the thesis' settings."
         ),
     )
     p.add_argument("--pop", type=_positive_int, help="population size (default 100)")
@@ -394,6 +396,12 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
         help=f"nsga2 (default), nsga2+refine, hybrid, or an evosax baseline ({baselines})",
     )
     p.add_argument("--out", help="results folder (default runs/<timestamp>)")
+    p.add_argument(
+        "--preset",
+        metavar="NAME",
+        help="NSGA-II settings to start from: default, or seed (the thesis: crossover 0.7, "
+        "mutation 0.01 a gene, generation gap 0.95); --config and options override them",
+    )
     p.add_argument("--config", metavar="FILE", help="JSON settings (layout of config.json)")
     p.add_argument(
         "--checkpoint-every", type=_positive_int, metavar="G", help="generations (default 10)"
@@ -451,6 +459,13 @@ def _read_json(path: str | Path, what: str) -> Any:
 def resolve_settings(args: argparse.Namespace) -> RunSettings:
     """Defaults < --config FILE < command-line options; validated."""
     s = RunSettings()
+    if args.preset:
+        from naogait_jax.nsga2 import PRESETS
+
+        if args.preset not in PRESETS:
+            raise UsageError(f"unknown preset {args.preset!r}; valid: {', '.join(PRESETS)}")
+        p = PRESETS[args.preset]
+        s = dataclasses.replace(s, nsga2=p.config, pop_size=p.pop_size, generations=p.generations)
     if args.config:
         s = settings_from_dict(_read_json(args.config, "config file"), s, args.config)
     s = dataclasses.replace(s, **_cli_overrides(args))
@@ -1509,8 +1524,8 @@ def _prepare_out(
         if not cfg.exists():
             raise UsageError(f"nothing to resume: {str(cfg)!r} does not exist")
         saved = settings_from_dict(_read_json(cfg, "saved config"), RunSettings(), str(cfg))
-        if args.config:
-            raise UsageError("--resume uses the saved config.json; drop --config")
+        if args.config or args.preset:
+            raise UsageError("--resume uses the saved config.json; drop --config and --preset")
         over = _cli_overrides(args)
         for key, value in over.items():
             if key != "generations" and getattr(saved, key) != value:

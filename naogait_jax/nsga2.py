@@ -109,7 +109,7 @@ class NSGA2Config:
         return max(1, math.floor(self.generation_gap * pop_size + 0.5))
 
 
-class SeedPreset(NamedTuple):
+class Preset(NamedTuple):
     """A configuration plus the population size and generation count that go with it."""
 
     config: NSGA2Config
@@ -119,11 +119,22 @@ class SeedPreset(NamedTuple):
 
 #: The thesis' settings: pop 100, 100 generations, crossover prob 0.7, mutation prob 0.01 per
 #: gene, generation gap 0.95 (95 children per generation, (100 + 95) -> 100 survival).
-SEED_PRESET = SeedPreset(
+SEED_PRESET = Preset(
     NSGA2Config(crossover_prob=0.7, mutation_prob=0.01, generation_gap=0.95),
     pop_size=100,
     generations=100,
 )
+
+#: The main job's default: pymoo's operators (SBX p 0.9 with 0.5 a gene, 100 children) with every
+#: gene mutated (polynomial, eta 20) and a wide SBX (eta 2). Chosen on the gait problem at equal
+#: evaluations against pymoo's defaults (``benchmarks/bench_gait_optimisers.py``; the figures are
+#: in docs/results.md): the thesis' 0.01 a gene leaves most children copies of their parents.
+DEFAULT_PRESET = Preset(
+    NSGA2Config(eta_crossover=2.0, mutation_prob=1.0), pop_size=100, generations=100
+)
+
+#: ``--preset`` names of the command line.
+PRESETS: dict[str, Preset] = {"default": DEFAULT_PRESET, "seed": SEED_PRESET}
 
 
 class NSGA2State(NamedTuple):

@@ -264,6 +264,7 @@ def test_ctrl_c_leaves_a_usable_folder(tmp_path, small_config):
         ["--gens", "1.5"],
         ["--seed", "x"],
         ["--algo", "simulated_annealing"],
+        ["--preset", "thesis"],
         ["--checkpoint-every", "0"],
         ["--resume"],
         ["--bogus"],
@@ -330,6 +331,22 @@ def test_resume_with_other_settings_exits_2(tmp_path, capsys):
     (tmp_path / io.CONFIG_FILE).write_text(json.dumps({"pop_size": 12}))
     assert cli.main(["--resume", "--out", str(tmp_path), "--pop", "20"]) == 2
     assert "pop_size" in capsys.readouterr().err
+
+
+def test_presets_layer_under_config_and_options(tmp_path, capsys):
+    from naogait_jax.nsga2 import DEFAULT_PRESET, SEED_PRESET
+
+    parse = cli.build_parser(list_baselines=False).parse_args
+    assert cli.resolve_settings(parse([])).nsga2 == DEFAULT_PRESET.config
+    s = cli.resolve_settings(parse(["--preset", "seed", "--pop", "20"]))
+    assert (s.nsga2, s.pop_size, s.generations) == (SEED_PRESET.config, 20, 100)
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"nsga2": {"mutation_prob": 0.5}}))
+    s = cli.resolve_settings(parse(["--preset", "seed", "--config", str(path)]))
+    assert (s.nsga2.mutation_prob, s.nsga2.crossover_prob) == (0.5, 0.7)
+    (tmp_path / io.CONFIG_FILE).write_text(json.dumps({"pop_size": 12}))
+    assert cli.main(["--resume", "--out", str(tmp_path), "--preset", "seed"]) == 2
+    assert "--preset" in capsys.readouterr().err
 
 
 def test_verify_without_verifier_or_model_exits_2(tmp_path, capsys, monkeypatch):
