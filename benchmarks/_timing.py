@@ -118,7 +118,7 @@ def aot_compile(
         in ``jit_kwargs``; the compiled object then takes only the non-static arguments).
       args: example arguments (shapes and dtypes matter, values do not).
       library_options: compile with the library's XLA options (``naogait_jax.xla_options``),
-        as its own top-level programs are; False: XLA's defaults (as ``naogait_jax.sim``'s MJX
+        as its own top-level programs are; False: XLA's defaults (as ``sim.mjx``'s MJX
         rollouts are).
     Returns:
       ``(compiled, seconds spent lowering and compiling)``.

@@ -34,9 +34,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import aot_compile, measure, print_environment, write_record, xla_cost  # noqa: E402
 
-from naogait_jax import fused, reference, vecmath, xla_options  # noqa: E402
-from naogait_jax.objectives import _evaluate_batch, _evaluate_sharded, evaluate_one  # noqa: E402
-from naogait_jax.params import DEFAULT_CONFIG, PARAM_BOUNDS, GaitParams  # noqa: E402
+from naogait_jax import xla_options
+from naogait_jax.contrib import fused  # noqa: E402
+from naogait_jax.gait import vecmath
+from naogait_jax.gait.objectives import _evaluate_batch, _evaluate_sharded, evaluate_one  # noqa: E402
+from naogait_jax.gait.params import DEFAULT_CONFIG, PARAM_BOUNDS, GaitParams  # noqa: E402
+from naogait_jax.reference import gait as reference
 
 
 def _population(n: int, seed: int = 0) -> np.ndarray:
@@ -55,25 +58,27 @@ def _traced_with(chain_unroll=None, vecmath_on=None, kernel=None):
     JAX's caches cleared on entry and exit so that no trace of the other setting is reused.
     kernel: False for XLA's program instead of the GPU's fused kernel, or (block, warps) for
     the kernel with that many gaits and warps a block."""
-    from naogait_jax import kinematics
+    from naogait_jax.gait import kinematics
 
     saved = (kinematics._CHAIN_UNROLL, vecmath._ENABLED)
-    saved_kernel = fused._ENABLED, fused.BLOCK, fused.NUM_WARPS, fused.MIN_BATCH
+    saved_kernel = fused.enabled(), fused.BLOCK, fused.NUM_WARPS, fused.MIN_BATCH
     if chain_unroll is not None:
         kinematics._CHAIN_UNROLL = chain_unroll
     if vecmath_on is not None:
         vecmath._ENABLED = vecmath_on
     if kernel is False:
-        fused._ENABLED = False
+        fused.enable(False)
     elif kernel is not None:  # at every batch size, also below the library's MIN_BATCH
-        fused._ENABLED, fused.MIN_BATCH = True, 1
+        fused.enable()
+        fused.MIN_BATCH = 1
         fused.BLOCK, fused.NUM_WARPS = kernel
     jax.clear_caches()
     try:
         yield
     finally:
         kinematics._CHAIN_UNROLL, vecmath._ENABLED = saved
-        fused._ENABLED, fused.BLOCK, fused.NUM_WARPS, fused.MIN_BATCH = saved_kernel
+        fused.enable(saved_kernel[0])
+        fused.BLOCK, fused.NUM_WARPS, fused.MIN_BATCH = saved_kernel[1:]
         jax.clear_caches()
 
 
@@ -127,7 +132,7 @@ def _versus(compiled, x, repeat: int, variants: dict, threads: int = 1) -> dict:
 
     variants: name -> (library_options, extra compiler options, vecmath, kernel): "defaults" =
     (False, {}, True, None) is XLA's defaults; vecmath False traces with jnp's sin, cos, atan2
-    and acos instead of `naogait_jax.vecmath`'s; kernel False traces XLA's program instead of
+    and acos instead of `naogait_jax.gait.vecmath`'s; kernel False traces XLA's program instead of
     the GPU's fused kernel, (block, warps) the kernel so shaped, None the library's choice.
     Returns name -> speed-up and how far its scores differ, or {"error": ...} for a variant
     that did not build.
@@ -234,26 +239,32 @@ def main(argv=None) -> int:
         "--versus-xla-math",
         action="store_true",
         help="also time each batch traced with jnp's sin, cos, atan2 and acos (XLA's own"
-        " routines) instead of naogait_jax.vecmath's, calls interleaved",
+        " routines) instead of naogait_jax.gait.vecmath's, calls interleaved",
     )
     ap.add_argument(
         "--vecmath-platforms",
         default=None,
         help="comma-separated backends whose float32 sin, cos, atan2, acos come from"
-        " naogait_jax.vecmath (default: the library's, cpu)",
+        " naogait_jax.gait.vecmath (default: the library's, cpu)",
     )
     ap.add_argument(
         "--versus-xla-program",
         action="store_true",
-        help="on a GPU where the fused kernel is on (the default from fused.MIN_BATCH gaits;"
-        " naogait_jax.fused), also time each batch as XLA's program instead, calls interleaved",
+        help="with --fused-kernel, also time each batch as XLA's program instead, calls "
+        "interleaved",
+    )
+    ap.add_argument(
+        "--fused-kernel",
+        action="store_true",
+        help="time ng.evaluate with the opt-in GPU kernel enabled (naogait_jax.contrib.fused."
+        "enable(): NVIDIA GPUs, float32, from fused.MIN_BATCH gaits)",
     )
     ap.add_argument(
         "--try-kernel",
         action="append",
         default=[],
         metavar="BLOCK/WARPS",
-        help="on a GPU, also time the fused kernel (naogait_jax.fused, switched on for it) with"
+        help="on a GPU, also time the fused kernel (naogait_jax.contrib.fused, switched on) with"
         " BLOCK gaits and WARPS warps a block (repeatable), calls interleaved",
     )
     ap.add_argument(
@@ -283,10 +294,10 @@ def main(argv=None) -> int:
     if args.host_devices < 1:
         ap.error(f"--host-devices must be >= 1, got {args.host_devices}")
     if args.host_devices > 1:  # before JAX starts its CPU backend (print_environment does)
-        from naogait_jax.cli import split_host
+        from naogait_jax.app.devices import split_host
 
         split_host(args.host_devices)
-    from naogait_jax import kinematics
+    from naogait_jax.gait import kinematics
 
     if args.chain_unroll is not None:
         if args.chain_unroll == "full":
@@ -310,6 +321,8 @@ def main(argv=None) -> int:
         variants[",".join(n for n, _ in args.try_option)] = (True, together, True, None)
     else:
         variants.update({n: (True, o, True, None) for n, o in args.try_option})
+    if args.fused_kernel:
+        fused.enable()
     if args.vecmath_platforms is not None:
         vecmath._PLATFORMS = tuple(p for p in args.vecmath_platforms.split(",") if p)
     env = print_environment()

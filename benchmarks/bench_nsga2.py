@@ -38,9 +38,10 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _timing import aot_compile, measure, print_environment, write_record, xla_cost  # noqa: E402
 
-from naogait_jax.hypervolume import hypervolume_host  # noqa: E402
-from naogait_jax.nsga2 import NSGA2Config, _step_impl, nsga2_init, nsga2_run  # noqa: E402
-from naogait_jax.problems import get_problem  # noqa: E402
+from naogait_jax.optim.hypervolume import hypervolume_host  # noqa: E402
+from naogait_jax.optim.nsga2 import NSGA2Config, nsga2_init, nsga2_run  # noqa: E402
+from naogait_jax.optim.nsga2_steps import step as nsga2_step_fn  # noqa: E402
+from naogait_jax.optim.problems import get_problem  # noqa: E402
 
 POP_SIZES = (100, 300, 1000, 3000, 10000, 30000, 100000)
 SLOW_CALL_S = 20.0  # a warm call slower than this is timed once only
@@ -196,7 +197,7 @@ def generation_work(name: str, pop: int, fronts: int) -> dict:
     cost = {}
     for unroll in (1, 2):
         cfg = NSGA2Config(hv_backend="none", sort_unroll=unroll)
-        step = lambda k, s, cfg=cfg: _step_impl(k, s, p.fn, lo, up, cfg, None)
+        step = lambda k, s, cfg=cfg: nsga2_step_fn(k, s, p.fn, lo, up, cfg, None)
         # the optimised program for this machine's default device
         cost[unroll] = xla_cost(jax.jit(step).lower(key, state).compile())
     unroll = NSGA2Config().sort_unroll

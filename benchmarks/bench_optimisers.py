@@ -1,6 +1,7 @@
 """Benchmark: hypervolume per second and per evaluation of three optimisers on the gait problem.
 
-The gait problem (``naogait_jax.cli.gait_problem(DEFAULT_CONFIG)``, bounds ``PARAM_BOUNDS``), the
+The gait problem (``naogait_jax.gait.problem.gait_problem(DEFAULT_CONFIG)``,
+bounds ``PARAM_BOUNDS``), the
 seed's preset (population 100, crossover 0.7, mutation 0.01 per gene, generation gap 0.95), the
 same seeds for every method:
 
@@ -9,7 +10,7 @@ same seeds for every method:
 * ``nsga2+refine(S)``: NSGA-II to a budget of G generations (the same states as ``nsga2``), then
   ``S`` gradient steps on its first front: the refinement of ``--algo nsga2+refine`` (optax Adam,
   the CLI's defaults: learning rate 0.01, penalty 10, eps 1, the whole front), done by
-  ``naogait_jax.hybrid.refine_front``, which the CLI and ``ng.hybrid`` both refine with. One
+  ``naogait_jax.optim.hybrid.refine_front``, which the CLI and ``ng.hybrid`` both refine with. One
   point per budget in ``--budgets``.
 * ``hybrid(E:S)``: ``ng.hybrid``, a refinement of ``S`` steps every ``E`` GA generations, run
   as chained calls of its compiled loop (``--check`` verifies it against ``ng.hybrid``).
@@ -84,9 +85,9 @@ class Problem:
     """The gait problem, its bounds, the preset and the compiled programs of every method."""
 
     def __init__(self, pop: int):
-        from naogait_jax.cli import gait_problem
-        from naogait_jax.nsga2 import SEED_PRESET
-        from naogait_jax.params import DEFAULT_CONFIG, PARAM_BOUNDS
+        from naogait_jax.gait.params import DEFAULT_CONFIG, PARAM_BOUNDS
+        from naogait_jax.gait.problem import gait_problem
+        from naogait_jax.optim.nsga2 import SEED_PRESET
 
         self.fn, self.fn_one = gait_problem(DEFAULT_CONFIG)
         self.dt = jnp.result_type(float)
@@ -105,12 +106,12 @@ class Problem:
     # --------------------------------------------------------------------- the programs
 
     def init_fn(self):
-        from naogait_jax.nsga2 import nsga2_init
+        from naogait_jax.optim.nsga2 import nsga2_init
 
         return lambda k: nsga2_init(k, self.fn, self.lower, self.upper, self.pop, self.config)
 
     def ga_fn(self, gens: int):
-        from naogait_jax.nsga2 import nsga2_run
+        from naogait_jax.optim.nsga2 import nsga2_run
 
         def run(state, key):
             return nsga2_run(state, key, self.fn, self.lower, self.upper, self.config, gens)[0]
@@ -119,7 +120,7 @@ class Problem:
 
     def refine_fn(self, steps: int):
         """NSGA-II state -> (refined, re-ranked state, (n_fn, n_grad) counted evaluations)."""
-        from naogait_jax.hybrid import refine_front
+        from naogait_jax.optim.hybrid import refine_front
 
         def run(state, lower, upper, lr, penalty):
             new, m = refine_front(
@@ -141,7 +142,7 @@ class Problem:
 
     def hybrid_lower(self, state, key, every: int, steps: int, gens: int):
         """Lowered ``ng.hybrid`` loop of ``gens // every`` outer iterations (no remainder)."""
-        from naogait_jax.hybrid import _hybrid_loop
+        from naogait_jax.optim.hybrid import _hybrid_loop
 
         return _hybrid_loop.lower(
             state,
@@ -222,7 +223,7 @@ def grad_cost_ratio(p: Problem, X, compiled: dict, compile_s: dict, repeat: int)
 
 
 def _hv(F, v, ref) -> float:
-    from naogait_jax.hypervolume import hypervolume_host
+    from naogait_jax.optim.hypervolume import hypervolume_host
 
     return hypervolume_host(F, ref, v)
 
@@ -249,7 +250,7 @@ def _point(gens, seconds, n_fn, n_grad, state, ref_init) -> dict:
 
 def final_ref_point(runs: list[dict]) -> np.ndarray:
     """``default_ref_point`` of the union of every method's final feasible first front."""
-    from naogait_jax.hypervolume import default_ref_point
+    from naogait_jax.optim.hypervolume import default_ref_point
 
     P = [
         pt["_F"][pt["_front"]] for run in runs for pts in run["methods"].values() for pt in pts[-1:]
@@ -320,8 +321,8 @@ def run_seed(seed, p, prog, args, ref, hybrid_settings) -> dict:
 
 def check_equal(p: Problem, prog, args, hybrid_settings) -> dict:
     """Chained calls against ng.nsga2 / ng.hybrid (same key): bitwise the same final X?"""
-    from naogait_jax.hybrid import hybrid
-    from naogait_jax.nsga2 import nsga2
+    from naogait_jax.optim.hybrid import hybrid
+    from naogait_jax.optim.nsga2 import nsga2
 
     key = jax.random.key(args.seeds_from)
     k_init, k_run = p.keys(args.seeds_from)
@@ -559,8 +560,8 @@ def main(argv: list[str] | None = None) -> int:
     import moocore
 
     env["moocore"] = moocore.__version__
-    from naogait_jax.hypervolume import default_ref_point
-    from naogait_jax.nsga2 import SEED_PRESET
+    from naogait_jax.optim.hypervolume import default_ref_point
+    from naogait_jax.optim.nsga2 import SEED_PRESET
 
     pop = args.pop or SEED_PRESET.pop_size
     args.ga_gens = max(args.ga_gens or args.gens, args.gens)

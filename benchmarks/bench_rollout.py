@@ -1,6 +1,7 @@
 """Benchmark: physics steps per second of the NAO model, native MuJoCo vs MJX, by batch size.
 
-Work: the simulation model of `naogait_jax.sim` (the sensors its metrics read included), from a
+Work: the simulation model of `naogait_jax.sim.layout` (the sensors its metrics read included),
+from a
 crouched standing pose, every batch member with its own phase of a lateral sway command (hip
 and ankle roll, +-4 deg at 1.25 Hz), so both soles stay in contact and the Newton solver works
 as in a walk. `--nstep` physics steps per rollout (default 500 = 1 s at 2 ms).
@@ -37,8 +38,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from _timing import aot_compile, measure, print_environment, write_record, xla_cost  # noqa: E402
 
-from naogait_jax import model as nm  # noqa: E402
-from naogait_jax.sim import WARP_GRAPH_MODES, sim_model  # noqa: E402
+from naogait_jax.sim import model as nm  # noqa: E402
+from naogait_jax.sim.layout import sim_model  # noqa: E402
+from naogait_jax.sim.mjx import WARP_GRAPH_MODES  # noqa: E402
 
 BATCHES = (1, 4, 16, 64, 256, 1024, 4096, 8192)
 SLOW_CALL_S = 30.0  # a warm call slower than this is timed once only
@@ -90,7 +92,7 @@ def bench_mjx(
 ) -> dict:
     from mujoco import mjx
 
-    from naogait_jax.sim import mjx_data, mjx_model
+    from naogait_jax.sim.mjx import mjx_data, mjx_model
 
     qpos0, ctrl = workload(m, batch, nstep)
     with jax.default_device(device):
@@ -145,8 +147,8 @@ def bench_simulate(
     """
     from bench_solver import compare
 
-    from naogait_jax.params import PARAM_BOUNDS, GaitParams
-    from naogait_jax.sim import simulate
+    from naogait_jax.gait.params import PARAM_BOUNDS, GaitParams
+    from naogait_jax.sim.rollout import simulate
 
     lo, hi = (np.asarray(b, float) for b in PARAM_BOUNDS)
     x = lo + (hi - lo) * np.random.default_rng(0).random((n, 6))
@@ -221,7 +223,7 @@ def step_flops(m: mujoco.MjModel, newton_iterations: int) -> float:
     from mujoco import mjx
     from mujoco.mjx._src import solver
 
-    from naogait_jax.sim import mjx_data, mjx_model
+    from naogait_jax.sim.mjx import mjx_data, mjx_model
 
     def fixed(cond_fun, body_fun, init_val):
         for _ in range(newton_iterations):
@@ -319,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.unroll < 1:
         ap.error("--unroll must be >= 1")
     if "warp" in args.impl:
-        from naogait_jax.sim import warp_available
+        from naogait_jax.sim.mjx import warp_available
 
         if not warp_available():
             ap.error("--impl warp needs warp-lang (pip install 'naogait_jax[warp]')")

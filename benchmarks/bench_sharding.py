@@ -74,9 +74,9 @@ def child(args) -> dict:
 
     import naogait_jax as ng
     from naogait_jax import sharding as shd
-    from naogait_jax.cli import gait_problem
-    from naogait_jax.nsga2 import SEED_PRESET, nsga2_init, nsga2_run
-    from naogait_jax.params import DEFAULT_CONFIG, bounds_arrays
+    from naogait_jax.gait.params import DEFAULT_CONFIG, bounds_arrays
+    from naogait_jax.gait.problem import gait_problem
+    from naogait_jax.optim.nsga2 import SEED_PRESET, nsga2_init, nsga2_run
 
     n = len(jax.devices()) if args.child == 0 else args.child
     devices = jax.devices()[:n]
@@ -121,7 +121,7 @@ def child(args) -> dict:
         "gaits_per_s": lam * args.gens / t.median_s,
     }
     if n > 1:
-        nsga2_mod = sys.modules["naogait_jax.nsga2"]
+        nsga2_mod = sys.modules["naogait_jax.optim.nsga2"]
         hlo = (
             nsga2_mod._run_jit.lower(
                 state, key, fn, lo, hi, cfg, args.gens, ref, shd.sharding_of(state.X)

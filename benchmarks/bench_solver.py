@@ -70,7 +70,7 @@ def _label(setting: tuple[int, int, float | None]) -> str:
 
 def pareto_gaits(path: Path, n: int) -> np.ndarray:
     """(n, 6) [SI] gaits spread evenly over the rows of a results folder's pareto.csv."""
-    from naogait_jax.verify import read_pareto
+    from naogait_jax.app.verify import read_pareto
 
     gaits = read_pareto(path)
     if not gaits:
@@ -125,8 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.pareto.is_file():
         ap.error(f"--pareto: no such file: {args.pareto}")
 
-    from naogait_jax.params import GaitParams
-    from naogait_jax.sim import simulate, warp_available
+    from naogait_jax.gait.params import GaitParams
+    from naogait_jax.sim.mjx import warp_available
+    from naogait_jax.sim.rollout import simulate
 
     if "warp" in (args.backend, args.baseline_backend) and not warp_available():
         ap.error("backend warp needs warp-lang (pip install 'naogait_jax[warp]')")

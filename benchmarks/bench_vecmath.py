@@ -1,4 +1,4 @@
-"""Nanoseconds an element: jnp's sin, cos, atan2, acos against `naogait_jax.vecmath`'s, with
+"""Nanoseconds an element: jnp's sin, cos, atan2, acos against `naogait_jax.gait.vecmath`'s, with
 exp and a multiply-add for scale, and each one's largest error against float64 NumPy.
 
     python benchmarks/bench_vecmath.py [--size N] [--repeat R] [--name NAME --out-dir DIR]
@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import aot_compile, measure, print_environment, write_record  # noqa: E402
 
-from naogait_jax import vecmath  # noqa: E402
+from naogait_jax.gait import vecmath  # noqa: E402
 
 # name -> (jnp's, vecmath's or None, float64 NumPy); each takes x and y in [-3, 3].
 # vecmath's polynomials are called directly, so any backend times them (the library itself uses

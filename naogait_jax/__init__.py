@@ -7,11 +7,8 @@ violation) -> optimisers (nsga2, refine, hybrid, es: generic, for any batch func
 (MJX and native MuJoCo rollouts). See docs/gait_model.md for the definitions.
 """
 
-from naogait_jax.dynamics import joint_torques
-from naogait_jax.es import ES_ALGORITHMS, run_es
-from naogait_jax.hybrid import hybrid
-from naogait_jax.hypervolume import hypervolume_host, hypervolume_jax
-from naogait_jax.kinematics import (
+from naogait_jax.gait.dynamics import joint_torques
+from naogait_jax.gait.kinematics import (
     BODY_MASSES,
     BODY_NAMES,
     body_frames,
@@ -21,8 +18,7 @@ from naogait_jax.kinematics import (
     leg_ik_reach,
     whole_body_com,
 )
-from naogait_jax.nsga2 import DEFAULT_PRESET, PRESETS, SEED_PRESET, NSGA2Config, NSGA2Result, nsga2
-from naogait_jax.objectives import (
+from naogait_jax.gait.objectives import (
     OBJECTIVE_NAMES,
     OBJECTIVE_UNITS,
     VIOLATION_TERMS,
@@ -31,7 +27,7 @@ from naogait_jax.objectives import (
     evaluate_array,
     evaluate_one,
 )
-from naogait_jax.params import (
+from naogait_jax.gait.params import (
     DEFAULT_CONFIG,
     PARAM_BOUNDS,
     PARAM_NAMES,
@@ -40,16 +36,27 @@ from naogait_jax.params import (
     GaitConfig,
     GaitParams,
 )
-from naogait_jax.plan import GaitPlan, plan_at, plan_gait, walk_state
-from naogait_jax.polynomials import solve_poly_bvp
-from naogait_jax.refine import refine
-from naogait_jax.robot import JOINTS, LEG_JOINTS
+from naogait_jax.gait.plan import GaitPlan, plan_at, plan_gait, walk_state
+from naogait_jax.gait.polynomials import solve_poly_bvp
+from naogait_jax.gait.robot import JOINTS, LEG_JOINTS
+from naogait_jax.gait.zmp import multibody_zmp, support_signed_distance
+from naogait_jax.optim.es import ES_ALGORITHMS, run_es
+from naogait_jax.optim.hybrid import hybrid
+from naogait_jax.optim.hypervolume import hypervolume_host, hypervolume_jax
+from naogait_jax.optim.nsga2 import (
+    DEFAULT_PRESET,
+    PRESETS,
+    SEED_PRESET,
+    NSGA2Config,
+    NSGA2Result,
+    nsga2,
+)
+from naogait_jax.optim.refine import refine
 from naogait_jax.sharding import shard_population
-from naogait_jax.zmp import multibody_zmp, support_signed_distance
 
 __version__ = "0.1.0"
 
-_LAZY = {"simulate": "naogait_jax.sim", "SimMetrics": "naogait_jax.sim"}
+_LAZY = {"simulate": "naogait_jax.sim.rollout", "SimMetrics": "naogait_jax.sim.metrics"}
 
 
 def __getattr__(name: str):

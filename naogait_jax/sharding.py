@@ -1,6 +1,6 @@
 """Populations spread over several devices with JAX's own sharding (one host or many).
 
-A population is an array (or a pytree of arrays, e.g. :class:`~naogait_jax.params.GaitParams`)
+A population is an array (or a pytree of arrays, e.g. :class:`~naogait_jax.gait.params.GaitParams`)
 whose leading axis indexes individuals. It is sharded along that axis over a 1-D device mesh
 with the axis name :data:`AXIS`: each device holds ``N / n_devices`` consecutive rows. Nothing
 here is a scheme of our own: a :class:`jax.sharding.NamedSharding` over a
@@ -8,9 +8,10 @@ here is a scheme of our own: a :class:`jax.sharding.NamedSharding` over a
 carry spread, and ``jax.shard_map`` to score each device's rows where they lie (a batch function
 scores rows independently, so that needs no communication at all).
 
-Who takes sharded populations: :func:`naogait_jax.objectives.evaluate` (scores stay sharded),
-:func:`naogait_jax.nsga2.nsga2` (``devices=``; the state stays sharded through the whole
-``lax.scan``), :func:`naogait_jax.refine.refine` and :func:`naogait_jax.sim.simulate` (MJX).
+Who takes sharded populations: :func:`naogait_jax.gait.objectives.evaluate` (scores stay sharded),
+:func:`naogait_jax.optim.nsga2.nsga2` (``devices=``; the state stays sharded through the whole
+``lax.scan``), :func:`naogait_jax.optim.refine.refine` and
+:func:`naogait_jax.sim.rollout.simulate` (MJX).
 Results are the same numbers as on one device.
 
 Sizes: a population must divide evenly over the devices (:func:`shard_population` refuses

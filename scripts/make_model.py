@@ -1,4 +1,4 @@
-"""Write models/nao_lower.xml from naogait_jax.robot (or, with --check, test that it is current).
+"""Write models/nao_lower.xml from naogait_jax.gait.robot (with --check: test that it is current).
 
 Usage:
   python scripts/make_model.py            # (re)write the model file
@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from naogait_jax.model import DEFAULT_MODEL_PATH, mjcf_text
+from naogait_jax.sim.model import DEFAULT_MODEL_PATH, mjcf_text
 
 
 def main(argv: list[str] | None = None) -> int:

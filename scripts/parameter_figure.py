@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import naogait_jax as ng  # noqa: E402
-from naogait_jax import robot  # noqa: E402
+from naogait_jax.gait import robot  # noqa: E402
 
 
 def main(argv: list[str]) -> int:

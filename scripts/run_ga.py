@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Optimise NAO gaits from the command line: a thin wrapper of `naogait_jax.cli.main`.
+"""Optimise NAO gaits from the command line: a thin wrapper of `naogait_jax.app.cli.main`.
 
 python scripts/run_ga.py --pop 100            # the seed's preset, results in runs/<time>/
 python scripts/run_ga.py --help
@@ -7,7 +7,7 @@ python scripts/run_ga.py --help
 
 import sys
 
-from naogait_jax.cli import main
+from naogait_jax.app.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -3,7 +3,7 @@
 
 Simulates the folder's Pareto set, its representative gait (best_gait.json) and the seed's
 Table 5 gait; writes verify.csv, verify.json, plots/verify_*.png and a video of the
-representative gait into the folder (see naogait_jax.verify). Exit status 2 with a one-line
+representative gait into the folder (see naogait_jax.app.verify). Exit status 2 with a one-line
 message on bad arguments or an unusable folder.
 """
 
@@ -16,7 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede im
 
 
 def main(argv: list[str] | None = None) -> int:
-    from naogait_jax.verify import main as verify_main
+    from naogait_jax.app.verify import main as verify_main
 
     return verify_main(argv)
 

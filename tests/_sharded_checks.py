@@ -16,9 +16,9 @@ import numpy as np
 
 import naogait_jax as ng
 from naogait_jax import sharding as shd
-from naogait_jax.nsga2 import SEED_PRESET, nsga2_init, nsga2_run
-from naogait_jax.params import GaitParams, bounds_arrays
-from naogait_jax.problems import get_problem
+from naogait_jax.gait.params import GaitParams, bounds_arrays
+from naogait_jax.optim.nsga2 import SEED_PRESET, nsga2_init, nsga2_run
+from naogait_jax.optim.problems import get_problem
 
 N_DEV = 4
 
@@ -105,7 +105,7 @@ def check_loop() -> dict:
     ):
         state, metrics = nsga2_run(state, key, P.fn, lower, upper, cfg, 5, ref)
         jax.block_until_ready((state, metrics))
-    nsga2_mod = sys.modules["naogait_jax.nsga2"]
+    nsga2_mod = sys.modules["naogait_jax.optim.nsga2"]
     sharding = shd.sharding_of(state.X)
     hlo = (
         nsga2_mod._run_jit.lower(state, key, P.fn, lower, upper, cfg, 5, ref, sharding)
@@ -138,7 +138,7 @@ def check_refine() -> dict:
 
 def check_simulate() -> dict:
     """MJX rollouts of 4 gaits sharded over 4 devices against native MuJoCo (one thread each)."""
-    from naogait_jax import sim
+    from naogait_jax.sim import rollout as sim
 
     cfg = ng.GaitConfig(n_steps=2, start_duration=0.5, stop_duration=0.3)
     gaits = np.array(

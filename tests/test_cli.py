@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from naogait_jax import cli, io, pareto
-from naogait_jax.robot import CONTROL_RATE_HZ, JOINTS
+from naogait_jax.app import cli, io
+from naogait_jax.gait.robot import CONTROL_RATE_HZ, JOINTS
+from naogait_jax.optim import pareto
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "run_ga.py"
@@ -95,12 +96,8 @@ def test_config_json_round_trips(full_run):
     s = cli.settings_from_dict(saved)
     assert (s.pop_size, s.generations, s.seed, s.algo) == (12, 4, 3, "nsga2")
     assert s.gait.n_steps == 3 and s.gait.samples_per_step == 16
-    # The seed's preset is the default optimiser.
-    assert (s.nsga2.crossover_prob, s.nsga2.mutation_prob, s.nsga2.generation_gap) == (
-        0.7,
-        0.01,
-        0.95,
-    )
+    # The default preset is the default optimiser (--preset seed gives the thesis').
+    assert (s.nsga2.crossover_prob, s.nsga2.mutation_prob, s.nsga2.eta_crossover) == (0.9, 1.0, 2)
     info = json.loads((full_run / io.RUN_INFO_FILE).read_text())
     assert info["status"] == "complete" and info["generation"] == 4
     assert len(info["ref_point"]) == 3
@@ -138,7 +135,7 @@ def test_history_csv(full_run):
     ]
     assert [int(r[0]) for r in rows] == [0, 1, 2, 3, 4]
     evals = [int(r[1]) for r in rows]
-    assert evals[0] == 12 and np.all(np.diff(evals) == 11)  # gap 0.95 of 12 -> 11 children
+    assert evals[0] == 12 and np.all(np.diff(evals) == 12)  # the default preset: gap 1, 12 children
     assert all(0.0 <= float(r[3]) <= 1.0 for r in rows)
     assert np.all(np.diff([float(r[7]) for r in rows]) >= 0)
 
@@ -334,7 +331,7 @@ def test_resume_with_other_settings_exits_2(tmp_path, capsys):
 
 
 def test_presets_layer_under_config_and_options(tmp_path, capsys):
-    from naogait_jax.nsga2 import DEFAULT_PRESET, SEED_PRESET
+    from naogait_jax.optim.nsga2 import DEFAULT_PRESET, SEED_PRESET
 
     parse = cli.build_parser(list_baselines=False).parse_args
     assert cli.resolve_settings(parse([])).nsga2 == DEFAULT_PRESET.config
@@ -433,7 +430,7 @@ def test_processes_checking_one_folder_at_once_do_not_collide(tmp_path):
     start = time.time() + 8.0  # both processes import first, then loop over the same second
     code = (
         "import sys, time\n"
-        "from naogait_jax import io\n"
+        "from naogait_jax.app import io\n"
         "start = float(sys.argv[2])\n"
         "time.sleep(max(start - time.time(), 0.0))\n"
         "while time.time() < start + 1.5:\n"

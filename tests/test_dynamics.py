@@ -8,9 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from naogait_jax import dynamics, kinematics, model, plan, zmp
-from naogait_jax.params import GaitConfig, GaitParams
-from naogait_jax.trajectory import hip_position, sample_times, timeline
+from naogait_jax.gait import dynamics, kinematics, plan, zmp
+from naogait_jax.gait.params import GaitConfig, GaitParams
+from naogait_jax.gait.trajectory import hip_position, sample_times, timeline
+from naogait_jax.sim import model
 
 TORQUE_TOL = 1e-8  # [N m], float64 against mj_inverse
 SMALL = GaitConfig(n_steps=3, samples_per_step=16, start_samples=16, stop_samples=16)

@@ -1,11 +1,11 @@
-"""Tests for naogait_jax.es: evosax single-objective baselines."""
+"""Tests for naogait_jax.optim.es: evosax single-objective baselines."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from naogait_jax.es import ES_ALGORITHMS, run_es
+from naogait_jax.optim.es import ES_ALGORITHMS, run_es
 
 D = 5
 LOWER = -2.0 * jnp.ones(D)

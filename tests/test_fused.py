@@ -9,9 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from naogait_jax import fused, objectives, scalarize, vecmath
-from naogait_jax.params import PARAM_BOUNDS, GaitConfig, GaitParams
-from naogait_jax.trajectory import is_steady, sample_time, sample_times, steady_mask, timeline
+from naogait_jax.contrib import fused, scalarize
+from naogait_jax.gait import objectives, vecmath
+from naogait_jax.gait.params import PARAM_BOUNDS, GaitConfig, GaitParams
+from naogait_jax.gait.trajectory import is_steady, sample_time, sample_times, steady_mask, timeline
 
 LO, HI = (np.asarray(b.to_array()) for b in PARAM_BOUNDS)
 # Few samples: the whole pipeline runs as lanes op by op (jax.disable_jit) in seconds.

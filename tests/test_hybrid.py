@@ -1,4 +1,4 @@
-"""Tests for naogait_jax.hybrid: NSGA-II interleaved with gradient refinement."""
+"""Tests for naogait_jax.optim.hybrid: NSGA-II interleaved with gradient refinement."""
 
 import jax
 import jax.numpy as jnp
@@ -6,8 +6,8 @@ import moocore
 import numpy as np
 import pytest
 
-from naogait_jax.hybrid import hybrid
-from naogait_jax.nsga2 import NSGA2Config, nsga2
+from naogait_jax.optim.hybrid import hybrid
+from naogait_jax.optim.nsga2 import NSGA2Config, nsga2
 
 D = 12
 LOWER = np.zeros(D)

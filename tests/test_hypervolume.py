@@ -8,7 +8,7 @@ import moocore
 import numpy as np
 import pytest
 
-from naogait_jax.hypervolume import (
+from naogait_jax.optim.hypervolume import (
     default_ref_point,
     hypervolume_2d,
     hypervolume_3d,

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from jax.test_util import check_grads
 
-from naogait_jax import dh, kinematics, model, robot
+from naogait_jax.gait import dh, kinematics, robot
+from naogait_jax.sim import model
 
 FK_TOL = 2e-6  # [m] and rotation-matrix entries, float32 against MuJoCo's float64
 ROUNDTRIP_TOL = 2e-5  # float32 FK(IK(FK(q))) vs FK(q)

@@ -1,4 +1,4 @@
-"""Tests of models/nao_lower.xml and naogait_jax.model against naogait_jax.robot."""
+"""Tests of models/nao_lower.xml and naogait_jax.sim.model against naogait_jax.gait.robot."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from naogait_jax import model as nm
-from naogait_jax import robot
+from naogait_jax.gait import robot
+from naogait_jax.sim import model as nm
 
 REPO = Path(__file__).resolve().parent.parent
 EXACT = 1e-12  # numbers copied from robot.py through the XML text round-trip exactly

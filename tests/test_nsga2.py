@@ -14,9 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from naogait_jax import nsga2_ops as ops
-from naogait_jax.hypervolume import hypervolume_host
-from naogait_jax.nsga2 import (
+from naogait_jax.optim import nsga2_ops as ops
+from naogait_jax.optim.hypervolume import hypervolume_host
+from naogait_jax.optim.nsga2 import (
     SEED_PRESET,
     NSGA2Config,
     NSGA2Result,
@@ -27,7 +27,7 @@ from naogait_jax.nsga2 import (
     nsga2_run,
     nsga2_step,
 )
-from naogait_jax.problems import get_problem
+from naogait_jax.optim.problems import get_problem
 
 HV_REL_TOL_VS_PYMOO = 0.02  # mean hypervolume over seeds, ours vs pymoo (the brief's 2%)
 CROWD_RTOL = 1e-5  # float32 crowding vs float64 numpy reference
@@ -517,8 +517,8 @@ def test_runs_under_x64() -> None:
     code = textwrap.dedent(
         """
         import jax, jax.numpy as jnp, numpy as np
-        from naogait_jax.nsga2 import nsga2
-        from naogait_jax.problems import get_problem
+        from naogait_jax.optim.nsga2 import nsga2
+        from naogait_jax.optim.problems import get_problem
         p = get_problem("zdt1", n_var=5)
         r = nsga2(p.fn, p.lower, p.upper, pop_size=12, generations=4, key=jax.random.key(0),
                   ref_point=p.ref_point)

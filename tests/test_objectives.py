@@ -11,8 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from naogait_jax import objectives, reference
-from naogait_jax.params import PARAM_BOUNDS, SEED_TABLE5, GaitConfig, GaitParams
+from naogait_jax.gait import objectives
+from naogait_jax.gait.params import PARAM_BOUNDS, SEED_TABLE5, GaitConfig, GaitParams
+from naogait_jax.reference import gait as reference
 
 REF_RTOL = 1e-3  # float32 JAX against the float64 reference, relative to each quantity's scale
 SMALL = GaitConfig(n_steps=3, samples_per_step=16, start_samples=16, stop_samples=16)
@@ -86,7 +87,7 @@ def test_matches_reference_on_random_gaits():
 
 def test_plan_matches_reference_in_float64():
     with jax.enable_x64(True):
-        from naogait_jax.plan import plan_gait
+        from naogait_jax.gait.plan import plan_gait
 
         x = np.asarray(SEED_TABLE5._replace(Z1=0.02).to_array())
         pl = plan_gait(GaitParams.from_array(jnp.asarray(x)), SMALL)
@@ -104,8 +105,8 @@ def test_plan_matches_reference_in_float64():
 def test_report_matches_evaluate():
     """The results' report program, compiled without XLA's backend optimisations, scores a gait
     as the optimiser's program does, and samples the walk at 100 Hz over its whole length."""
-    from naogait_jax import io
-    from naogait_jax.trajectory import walk_end_time
+    from naogait_jax.app import io
+    from naogait_jax.gait.trajectory import walk_end_time
 
     xs = np.concatenate([_reachable_gaits(2, seed=5), [[0.5, 0.3, 0.02, 0.2029, 0.1, 0.05]]])
     ev = objectives.evaluate(GaitParams.from_array(jnp.asarray(xs, jnp.float32)), SMALL)
@@ -196,7 +197,7 @@ def test_config_rejects_non_finite_and_unreachable_values(field, value):
 def test_clearance_and_speed_floors_match_the_reference():
     """A gait that lifts its foot 5 mm and walks at 0.014 m/s: the JAX terms against the
     reference's (which measures the swing foot's path at mid-swing), and 0 under SEED_CONFIG."""
-    from naogait_jax.params import SEED_CONFIG
+    from naogait_jax.gait.params import SEED_CONFIG
 
     g = SEED_TABLE5._replace(Z1=0.005, H=0.01)
     ev = objectives.evaluate(g, SMALL)
@@ -214,7 +215,7 @@ def test_reference_point_bounds_every_feasible_gait():
     """The problem's hypervolume reference point lies beyond every feasible gait's objectives
     (so it is one point for all runs): 20 gaits of a default front and the fastest of the
     bounds' corners that stay feasible."""
-    from naogait_jax.params import DEFAULT_CONFIG
+    from naogait_jax.gait.params import DEFAULT_CONFIG
 
     front = Path(__file__).parent / "data" / "front_sample.csv"
     x = np.loadtxt(front, delimiter=",", skiprows=1).astype(np.float32)

@@ -8,12 +8,12 @@ import jax
 import numpy as np
 import pytest
 
-from naogait_jax.cli import gait_problem
-from naogait_jax.hypervolume import hypervolume_host
-from naogait_jax.nsga2 import DEFAULT_PRESET, PRESETS, SEED_PRESET, nsga2
-from naogait_jax.objectives import reference_point
-from naogait_jax.params import DEFAULT_CONFIG, search_bounds
-from naogait_jax.pareto import nondominated_mask
+from naogait_jax.gait.objectives import reference_point
+from naogait_jax.gait.params import DEFAULT_CONFIG, search_bounds
+from naogait_jax.gait.problem import gait_problem
+from naogait_jax.optim.hypervolume import hypervolume_host
+from naogait_jax.optim.nsga2 import DEFAULT_PRESET, PRESETS, SEED_PRESET, nsga2
+from naogait_jax.optim.pareto import nondominated_mask
 
 _POP = 32
 _EVALS = 32 + 20 * 32  # 20 generations of the default; the seed preset breeds 30 a generation

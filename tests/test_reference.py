@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from naogait_jax import reference as ref
-from naogait_jax import robot
-from naogait_jax.reference_dynamics import (
+from naogait_jax.gait import robot
+from naogait_jax.reference import gait as ref
+from naogait_jax.reference.dynamics import (
     body_wrenches,
     convex_hull,
     joint_torques,
@@ -18,14 +18,14 @@ from naogait_jax.reference_dynamics import (
     sole_corners,
     zmp,
 )
-from naogait_jax.reference_kinematics import (
+from naogait_jax.reference.kinematics import (
     BODY_MASSES,
     REACH_MAX,
     body_frames,
     leg_fk,
     leg_ik,
 )
-from naogait_jax.reference_paths import (
+from naogait_jax.reference.paths import (
     contact,
     foot_path,
     hip_path,

@@ -1,11 +1,11 @@
-"""Tests for naogait_jax.refine: gradient refinement of a Pareto set."""
+"""Tests for naogait_jax.optim.refine: gradient refinement of a Pareto set."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from naogait_jax.refine import better, refine, scalarise, tchebycheff_weights
+from naogait_jax.optim.refine import better, refine, scalarise, tchebycheff_weights
 
 D = 8
 LOWER = jnp.zeros(D)

@@ -149,7 +149,7 @@ def test_cli_devices_splits_the_cpu() -> None:
     env = _env()
     env["XLA_FLAGS"] = " ".join(f for f in env["XLA_FLAGS"].split() if ONE_DEVICE_FLAG not in f)
     code = (
-        "import jax; from naogait_jax import cli; cli.split_host(3); "
+        "import jax; from naogait_jax.app import devices; devices.split_host(3); "
         "print(len(jax.devices()), jax.devices()[0].platform)"
     )
     r = subprocess.run(

@@ -1,4 +1,4 @@
-"""Tests of naogait_jax.sim: rollouts of planned gaits in native MuJoCo and MJX, and metrics.
+"""Tests of naogait_jax.sim.rollout: rollouts of planned gaits in native MuJoCo and MJX; metrics.
 
 Short walks only (start 0.5 s, one half step, one steady step, closing step, stop 0.3 s) and
 three gaits: standing in place, a slow small-step walk and an impossible gait. Both backends
@@ -14,9 +14,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from naogait_jax import model as nm
-from naogait_jax import sim
-from naogait_jax.params import GaitConfig, GaitParams
+from naogait_jax.gait.params import GaitConfig, GaitParams
+from naogait_jax.sim import control_grid as sim_grid
+from naogait_jax.sim import metrics as sim_metrics
+from naogait_jax.sim import mjx as sim_mjx
+from naogait_jax.sim import model as nm
+from naogait_jax.sim import rollout as sim
 
 SHORT = GaitConfig(n_steps=2, start_duration=0.5, stop_duration=0.3)
 GAITS = np.array(
@@ -155,12 +158,12 @@ def test_warp_buffers_hold_both_soles_pressed_into_the_floor() -> None:
     dw = mjw.put_data(m, d, nconmax=64, njmax=256)
     mjw.forward(mjw.put_model(m), dw)
     nacon, nefc = int(dw.nacon.numpy()[0]), int(dw.nefc.numpy()[0])
-    assert nacon == 16 <= sim._WARP_CONTACTS_PER_GAIT
-    assert nefc + int(m.jnt_limited.sum()) <= sim._WARP_ROWS_PER_GAIT
+    assert nacon == 16 <= sim_mjx._WARP_CONTACTS_PER_GAIT
+    assert nefc + int(m.jnt_limited.sum()) <= sim_mjx._WARP_ROWS_PER_GAIT
 
 
 def test_warp_backend_asks_for_warp_lang(tmp_path, monkeypatch, capsys) -> None:
-    from naogait_jax import verify
+    from naogait_jax.app import verify
 
     monkeypatch.setattr(sim, "warp_available", lambda: False)
     with pytest.raises(ValueError, match=r"naogait_jax\[warp\]"):
@@ -180,7 +183,7 @@ def test_mjx_model_picks_warp_graph_mode(monkeypatch) -> None:
     from mujoco.mjx.warp import types as warp_types
 
     seen = []
-    monkeypatch.setattr(sim, "warp_available", lambda: True)
+    monkeypatch.setattr(sim_mjx, "warp_available", lambda: True)
     monkeypatch.setattr(
         mjx, "put_model", lambda m, **kw: seen.append(kw) or SimpleNamespace(_impl=None)
     )
@@ -196,7 +199,7 @@ def test_mjx_model_picks_warp_graph_mode(monkeypatch) -> None:
     assert [kw["impl"] for kw in seen] == ["warp", "warp", "warp", "jax"]
     with pytest.raises(ValueError, match="graph_mode"):
         sim.mjx_model(m, "warp", "FASTEST", device=gpu)
-    monkeypatch.setattr(sim, "warp_available", lambda: False)
+    monkeypatch.setattr(sim_mjx, "warp_available", lambda: False)
     with pytest.raises(ValueError, match=r"naogait_jax\[warp\]"):
         sim.mjx_model(m, "warp", device=gpu)
 
@@ -218,13 +221,13 @@ def test_warp_sensor_masks_fit_int32() -> None:
 
     contact, frc = int(mujoco.mjtSensor.mjSENS_CONTACT), int(mujoco.mjtSensor.mjSENS_ACTUATORFRC)
     mask = (1 << contact) | (1 << frc)
-    fixed = sim._warp_int32_sensor_masks(Stub(_impl=Stub(mask, mask)))._impl
+    fixed = sim_mjx._warp_int32_sensor_masks(Stub(_impl=Stub(mask, mask)))._impl
     assert fixed.sensor_plain_types == fixed.sensor_maybe_plain_types == 1 << frc
     fits = Stub(_impl=Stub(1 << frc, 0))
-    assert sim._warp_int32_sensor_masks(fits) is fits
+    assert sim_mjx._warp_int32_sensor_masks(fits) is fits
     epot = 1 << int(mujoco.mjtSensor.mjSENS_E_POTENTIAL)
     with pytest.raises(ValueError, match="backend 'mjx'"):
-        sim._warp_int32_sensor_masks(Stub(_impl=Stub(0, epot | mask)))
+        sim_mjx._warp_int32_sensor_masks(Stub(_impl=Stub(0, epot | mask)))
 
 
 def test_bad_arguments() -> None:
@@ -262,7 +265,7 @@ def _write_results(folder, X: np.ndarray, best: np.ndarray, config: GaitConfig) 
 
 
 def test_read_results_folder(tmp_path) -> None:
-    from naogait_jax import verify
+    from naogait_jax.app import verify
 
     _write_results(tmp_path, GAITS[:2], GAITS[1], SHORT)
     gaits = verify.read_pareto(tmp_path / "pareto.csv")
@@ -291,7 +294,7 @@ def test_verify_cli_bad_folder(tmp_path) -> None:
 
 
 def test_verify_cli_bad_solver_settings(tmp_path, capsys) -> None:
-    from naogait_jax import verify
+    from naogait_jax.app import verify
 
     bad_args = (
         (["--iterations", "0"], "must be >= 1"),
@@ -313,7 +316,7 @@ def test_sim_model_solver_overrides() -> None:
 
 @pytest.mark.slow
 def test_verify_results_end_to_end(tmp_path, native) -> None:
-    from naogait_jax import verify
+    from naogait_jax.app import verify
 
     # Same config, batch size and longest walk as the `native` fixture: no new compilation.
     _write_results(tmp_path, GAITS[[STAND]], GAITS[WALK], SHORT)
@@ -361,16 +364,16 @@ def test_walk_metrics_on_a_made_up_rollout() -> None:
     sole[0, :, 1, 1] = [0.0, 0.0, 0.0, 0.002, 0.002, 0.002, 0.002]  # right: creeps 2 mm
     alive = np.ones((1, 7), bool)
     # Phases: left 0-2 (3 mm), left 5-6 (4 mm), right 0-6 (2 mm); one lift-off.
-    np.testing.assert_allclose(sim._net_slip(contact, sole, alive), [0.009], atol=1e-12)
+    np.testing.assert_allclose(sim_metrics._net_slip(contact, sole, alive), [0.009], atol=1e-12)
     force = np.zeros((1, 7, 2))
     force[0, :, 0] = [25.0, 25.0, 25.0, 2.0, 4.0, 25.0, 25.0]
-    ref = sim._Reference(
+    ref = sim_grid._Reference(
         t=np.arange(7) * 0.01, q=None, ctrl=None, hip=None, sole=None, zmp=None,
         contact=contact, flagged=None, steady=np.array([[0.0, 1.0]]), t_end=None,
         planned_speed=None,
     )  # fmt: skip
     weight = sim.robot.TOTAL_MASS * 9.81
-    load = sim._swing_load(ref, force, alive, GaitConfig())
+    load = sim_metrics._swing_load(ref, force, alive, GaitConfig())
     np.testing.assert_allclose(load, [3.0 / weight], rtol=1e-12)
 
 
@@ -399,7 +402,7 @@ def test_mjx_walks_verdict_agrees_with_native() -> None:
 
 
 def test_walking_representative() -> None:
-    from naogait_jax import verify
+    from naogait_jax.app import verify
 
     def gait(label, row, F):
         return verify.Gait(label, "pareto", np.zeros(6), row, objectives=np.asarray(F, float))
@@ -415,14 +418,15 @@ def test_walking_representative() -> None:
 
 
 def test_exported_commands_are_what_the_simulation_sends() -> None:
-    from naogait_jax import io, servo
-    from naogait_jax.params import DEFAULT_CONFIG
+    from naogait_jax.app import io
+    from naogait_jax.gait.params import DEFAULT_CONFIG
+    from naogait_jax.sim import servo
 
     x = FRONT_GAIT.copy()
     x[2] = LIFT
     rep = io.gait_report(x, DEFAULT_CONFIG)
     cmd = io.servo_command_trajectory(rep)  # (K, 12) at 100 Hz
-    ref = sim._reference(GaitParams(*x[:, None]), DEFAULT_CONFIG, 100.0, 0.0, sim.sim_model())
+    ref = sim_grid._reference(GaitParams(*x[:, None]), DEFAULT_CONFIG, 100.0, 0.0, sim.sim_model())
     k = min(len(cmd), ref.ctrl.shape[1])
     assert k > 500
     np.testing.assert_allclose(cmd[:k], ref.ctrl[0, :k], atol=2e-5)  # [rad], float32 plans
@@ -440,14 +444,17 @@ def test_no_warp_message_without_the_warp_extra() -> None:
     import subprocess
     import sys
 
-    code = "from naogait_jax import sim; sim.warp_available(); sim.mjx_model(sim.sim_model())"
+    code = (
+        "from naogait_jax.sim import rollout as sim; "
+        "sim.warp_available(); sim.mjx_model(sim.sim_model())"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "warp" not in (r.stdout + r.stderr).lower(), r.stdout + r.stderr
 
 
 def test_balance_feedback_zero_gains_is_the_open_loop_and_rights_a_forward_torso() -> None:
-    from naogait_jax import servo
+    from naogait_jax.sim import servo
 
     gaits = np.loadtxt(Path(__file__).parent / "data" / "front_sample.csv", delimiter=",",
                        skiprows=1)[[0, 3]]  # fmt: skip

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from naogait_jax import polynomials as P
-from naogait_jax import trajectory as TR
-from naogait_jax.params import SEED_TABLE5, GaitConfig, GaitParams
+from naogait_jax.gait import polynomials as P
+from naogait_jax.gait import trajectory as TR
+from naogait_jax.gait.params import SEED_TABLE5, GaitConfig, GaitParams
 
 BC_TOL = 1e-9  # float64 boundary conditions
 SMALL = GaitConfig(n_steps=3, samples_per_step=16, start_samples=16, stop_samples=16)
@@ -158,8 +158,8 @@ def _path_jets(x, t, smooth):
 def test_paths_match_the_numpy_reference_at_any_time(u, fracs, smooth):
     """Hip and ankle positions with their first two time derivatives equal the independent NumPy
     paths (analytic derivatives there) for any gait within bounds, at any time of the walk."""
-    from naogait_jax import reference_paths as RP
-    from naogait_jax.params import PARAM_BOUNDS
+    from naogait_jax.gait.params import PARAM_BOUNDS
+    from naogait_jax.reference import paths as RP
 
     lo, hi = (np.asarray(b.to_array()) for b in PARAM_BOUNDS)
     x = lo + np.asarray(u) * (hi - lo)

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from naogait_jax import vecmath
+from naogait_jax.gait import vecmath
 
 RNG = np.random.default_rng(0)
 ANGLES = np.concatenate(

@@ -1,0 +1,107 @@
+"""The native backend: `mujoco.rollout` (C, multithreaded, float64) on the CPU.
+
+`_native_rollout` rolls out a batch of gaits in chunks that fit NATIVE_CHUNK_BYTES of host
+memory, open loop in one call per chunk, or tick by tick with the torso-attitude feedback
+(`_closed_loop`).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from naogait_jax.sim import model as nm
+from naogait_jax.sim import servo
+from naogait_jax.sim.layout import SAGITTAL, _Layout, _layout, _observe, _step_terms
+
+NATIVE_CHUNK_BYTES = 256 * 2**20  # host memory for one chunk of native rollout output
+
+
+# --- native MuJoCo backend -----------------------------------------------------------------------
+def _native_rollout(
+    m: mujoco.MjModel,
+    qpos0: np.ndarray,
+    ctrl: np.ndarray,
+    nsub: int,
+    linear: bool,
+    steady: np.ndarray,
+    nthread: int,
+    with_qpos: bool = False,
+    balance: servo.BalanceGains | None = None,
+) -> tuple[dict, dict]:
+    """Roll out N gaits with mujoco.rollout from rest at qpos0 (N, nq).
+
+    ctrl (N, K+1, 12) reference at the ticks; steady (N, 2) energy window [s]; balance: the
+    torso-attitude feedback's gains (None: open loop). Returns (observations (N, K, ...) at the
+    end of every tick, accumulators (N, ...)).
+    """
+    from mujoco import rollout as mjr
+
+    lay = _layout(m)
+    n, kp1, _ = ctrl.shape
+    n_ticks = kp1 - 1
+    nstep = n_ticks * nsub
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    nstate = mujoco.mj_stateSize(m, spec)
+    if nstate != 1 + m.nq + m.nv + m.na:
+        raise RuntimeError("unexpected MuJoCo state layout (time, qpos, qvel, act)")
+    frac = np.arange(nsub) / nsub if linear else np.zeros(nsub)
+    datas = [mujoco.MjData(m) for _ in range(max(nthread, 1))]
+    chunk = max(1, int(NATIVE_CHUNK_BYTES // (nstep * (nstate + m.nsensordata + m.nu) * 8)))
+    t_pre = np.arange(nstep) * lay.dt  # start time of every physics step
+    sagittal = np.zeros(12, bool)
+    sagittal[SAGITTAL] = True
+    obs_parts, acc_parts = [], []
+    with mjr.Rollout(nthread=nthread if nthread > 1 else 0) as pool:
+        for a in range(0, n, chunk):
+            b = min(n, a + chunk)
+            u0, u1 = ctrl[a:b, :-1], ctrl[a:b, 1:]  # (c, K, 12)
+            u = u0[:, :, None] + (u1 - u0)[:, :, None] * frac[None, None, :, None]
+            u = u.reshape(b - a, nstep, 12)
+            cmd = np.zeros((b - a, nstep, m.nu))
+            cmd[..., nm.actuator_indices(m)] = u
+            state0 = np.zeros((b - a, nstate))
+            state0[:, 1 : 1 + m.nq] = qpos0[a:b]  # time 0, at rest
+            if balance is None:  # open loop: the whole walk in one call
+                state, sens = pool.rollout(m, datas, state0, cmd)
+            else:
+                state, sens = _closed_loop(pool, m, datas, state0, cmd, nsub, balance, lay)
+            qpos = state[..., 1 : 1 + m.nq]
+            qvel = state[..., 1 + m.nq : 1 + m.nq + m.nv]
+            qvel0 = state0[:, None, 1 + m.nq : 1 + m.nq + m.nv]
+            qvel_pre = np.concatenate([qvel0, qvel[:, :-1]], axis=1)
+            power, tau_abs = _step_terms(np, sens, qvel_pre, lay)
+            win = (t_pre[None] >= steady[a:b, :1]) & (t_pre[None] < steady[a:b, 1:])  # (c, S)
+            acc_parts.append(
+                dict(
+                    energy=power.sum(axis=(1, 2)) * lay.dt,
+                    energy_steady=(power[..., sagittal].sum(-1) * win).sum(-1) * lay.dt,
+                    peak_torque=tau_abs.max(axis=1),
+                )
+            )
+            tick = slice(nsub - 1, None, nsub)  # last physics step of every tick
+            obs_parts.append(_observe(np, qpos[:, tick], sens[:, tick], lay, with_qpos))
+            del state, sens, qpos, qvel, qvel_pre, power, tau_abs
+    cat = lambda parts: {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return cat(obs_parts), cat(acc_parts)
+
+
+def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout):
+    """mujoco.rollout tick by tick: before each control tick the balance feedback reads the
+    torso's attitude and rate off the state and moves that tick's commands. state0 (c, nstate),
+    cmd (c, S, nu) the open-loop commands; returns (state (c, S, nstate), sens (c, S, ns))."""
+    c, n_step, _ = cmd.shape
+    act = nm.actuator_indices(m)
+    q0 = 1 + lay.root + 3  # the quaternion in the state vector (after time)
+    w0 = 1 + m.nq + lay.root_dof + 3  # the angular velocity
+    state = np.empty((c, n_step, state0.shape[1]))
+    sens = np.empty((c, n_step, m.nsensordata))
+    s = state0
+    for k in range(0, n_step, nsub):
+        u = cmd[:, k : k + nsub].copy()
+        u[..., act] += servo.balance_offsets(np, s[:, q0 : q0 + 4], s[:, w0 : w0 + 3], gains)[
+            :, None
+        ]
+        state[:, k : k + nsub], sens[:, k : k + nsub] = pool.rollout(m, datas, s, u)
+        s = state[:, k + nsub - 1]
+    return state, sens

@@ -1,0 +1,129 @@
+"""Joint commands for NAO's position servos: the plan as-is, or with the load fed forward.
+
+A NAO joint is a P servo, tau = kp (q_cmd - q) (clipped to the stall torque), behind the motor's
+back-EMF damping b qdot (`naogait_jax.sim.model`). Commanded the planned angle, it can only push
+when it lags: under the robot's weight it sags (about 2 deg at the knee with the model's gains),
+more than a few millimetres of planned foot lift, and the gait skates instead of stepping. The
+feed-forward command asks for the lag the load needs, so that at the planned motion the servo
+gives the planned torque:
+
+    q_cmd = q_plan + (tau_plan + b qdot_plan) / kp,
+
+tau_plan being the planner's rigid-body inverse dynamics (`plan.walk_state`, the torques the
+objectives score) and qdot_plan the planned joint velocity. The HipYawPitch pair is one motor
+(the model ties the two joints and gives each half the motor's kp and damping), so both get one
+command that delivers the pair's summed torque. docs/simulation.md derives and measures it.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from naogait_jax.sim import model
+
+CONTROLLERS = ("feedforward", "position", "feedforward+balance")
+"""`sim.simulate`'s controllers: "feedforward" (default), "position" (the plan as the command)
+and "feedforward+balance" (the feed-forward plus torso-attitude feedback, `BalanceGains`)."""
+
+HIP_YAW_PITCH = (0, 6)  # JOINTS indices of the tied pair
+
+
+def servo_gains() -> tuple[np.ndarray, np.ndarray]:
+    """(kp (12,) [N m/rad], b (12,) [N m s/rad]) of the model's servos in `robot.JOINTS` order:
+    each HipYawPitch joint carries half its motor's (as in models/nao_lower.xml)."""
+    share = model.motor_share("left")
+    kp = np.tile(model.position_gain() * share, 2)
+    b = np.tile(model.joint_damping() * share, 2)
+    return kp, b
+
+
+def commands(
+    q: np.ndarray,
+    qd: np.ndarray,
+    tau: np.ndarray,
+    controller: str = "feedforward",
+    kp: np.ndarray | None = None,
+    damping: np.ndarray | None = None,
+) -> np.ndarray:
+    """Servo commands (..., 12) [rad] for planned angles q, velocities qd [rad/s] and torques tau
+    [N m] (each (..., 12), `robot.JOINTS` order).
+
+    controller: "feedforward" or "feedforward+balance" (q + (tau + b qd) / kp, the HipYawPitch
+    pair sharing one command; the balance feedback is added at run time) or "position" (q).
+    kp, damping: (12,) the gains the servos are assumed to have (default `servo_gains()`: the
+    model's; a real NAO's differ, so the export takes them from the config). Not clipped to
+    the joint ranges: the caller knows its limits.
+    """
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    q = np.asarray(q, float)
+    if controller == "position":
+        return q.copy()
+    kp0, b0 = servo_gains()
+    kp = kp0 if kp is None else np.broadcast_to(np.asarray(kp, float), (12,))
+    b = b0 if damping is None else np.broadcast_to(np.asarray(damping, float), (12,))
+    if not (np.all(np.isfinite(kp)) and np.all(kp > 0) and np.all(b >= 0)):
+        raise ValueError("servo gains kp must be positive and damping non-negative")
+    need = np.asarray(tau, float) + b * np.asarray(qd, float)  # (..., 12) torque the servo gives
+    cmd = q + need / kp
+    i, j = HIP_YAW_PITCH
+    # One motor drives both: its command makes the pair's summed torque at the planned angles
+    # (the plan keeps the two angles equal, so their mean is either).
+    pair = (q[..., i] + q[..., j]) / 2 + (need[..., i] + need[..., j]) / (kp[i] + kp[j])
+    cmd[..., i] = cmd[..., j] = pair
+    return cmd
+
+
+class BalanceGains(NamedTuple):
+    """Torso-attitude feedback of `controller="feedforward+balance"` (NAO walking engines' gyro
+    balancing): every 10 ms control tick, the commands of the ankle and hip pitch and roll
+    joints of both legs are moved by gain * tilt + rate_gain * tilt rate, the torso's tilt
+    [rad] and rate [rad/s] measured about the world-fixed forward (roll) and lateral (pitch)
+    axes (the IMU's angle and gyro). Units: rad/rad and rad/(rad/s); positive gains push the
+    torso back upright. The defaults were chosen on the sensitivity table (docs/results.md):
+    hip roll feedback did not help there, so it is off."""
+
+    ankle_pitch: float = 0.3
+    ankle_pitch_rate: float = 0.03
+    ankle_roll: float = 0.3
+    ankle_roll_rate: float = 0.03
+    hip_pitch: float = 0.5
+    hip_pitch_rate: float = 0.03
+    hip_roll: float = 0.0
+    hip_roll_rate: float = 0.0
+
+
+# The joints the balance feedback moves, by (gain field, tilt axis). One sign rights the torso on
+# both legs: the pitch joints of the two legs turn alike (NAO's conventions), and so do the roll
+# joints (both about x).
+_BALANCE_JOINTS = {
+    ("ankle_pitch", "pitch"): [4, 10],
+    ("hip_pitch", "pitch"): [2, 8],
+    ("ankle_roll", "roll"): [5, 11],
+    ("hip_roll", "roll"): [1, 7],
+}
+
+
+def balance_offsets(xp, quat, angvel, gains: BalanceGains):
+    """(..., 12) [rad] command offsets from the torso's attitude: quat (..., 4) (w, x, y, z)
+    torso orientation in the world, angvel (..., 3) [rad/s] its angular velocity in the torso
+    frame (MuJoCo's free-joint qvel). xp: numpy or jax.numpy."""
+    w, x, y, z = (quat[..., i] for i in range(4))
+    # Tilt of the torso's z axis towards world +x (pitch) and +y (-roll), small-angle exact
+    # enough at the few degrees a walk shows; rates from the gyro (torso frame ~ world frame).
+    up_x = 2.0 * (x * z + w * y)
+    up_y = 2.0 * (y * z - w * x)
+    tilt = {
+        "pitch": (xp.arcsin(xp.clip(up_x, -1.0, 1.0)), angvel[..., 1]),
+        "roll": (-xp.arcsin(xp.clip(up_y, -1.0, 1.0)), angvel[..., 0]),
+    }
+    out = 0.0
+    for (name, axis), joints in _BALANCE_JOINTS.items():
+        angle, rate = tilt[axis]
+        on = np.zeros(12)
+        on[joints] = 1.0
+        gain, rate_gain = getattr(gains, name), getattr(gains, f"{name}_rate")
+        out = out + xp.asarray(on, angle.dtype) * (gain * angle + rate_gain * rate)[..., None]
+    return out
