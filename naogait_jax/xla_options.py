@@ -2,22 +2,22 @@
 
 XLA's CPU backend (jaxlib 0.10) hands reductions and some elementwise fusions to YNNPACK. For
 the gait pipeline's arrays, reductions over a few hundred samples or a handful of joints or
-sole corners a gait, YNNPACK's kernels run slower than XLA's own loops: with them off the gait
-evaluation runs 1.2-1.45x as fast from 64 to 4,096 gaits on the 2-core machines measured, and
-the main job's generations 1.2x (BENCHMARKS.md). Scores agree to float32 rounding (the sums'
-order changes); NSGA-II's own operators run alike either way.
+sole corners a gait, YNNPACK's kernels run slower than XLA's own loops, so they are off: the
+gait evaluation and the main job's generations run faster without them (measured:
+BENCHMARKS.md, 'Gait evaluation'; benchmarks/HISTORY.md, 'The main job'). Scores agree to float32
+rounding (the sums' order changes); NSGA-II's own operators run alike either way.
 
 XLA's GPU backend copies a while loop's carry at every iteration; with double buffering
 (``xla_gpu_enable_while_loop_double_buffering``, which unrolls the loop by two so the carry's
-buffers alternate) the gait evaluation ran 6% faster at 65,536 gaits on an H100 (789,000
-against 744,000 gaits/s), with the same scores to the bit (BENCHMARKS.md).
+buffers alternate) the gait evaluation runs faster on a GPU, with the same scores to the bit
+(measured: BENCHMARKS.md, 'Gait evaluation').
 
 XLA's CPU copy insertion copies a while loop's carried values where it cannot show that their
 buffers may be updated in place; with its region analysis
 (``xla_cpu_copy_insertion_use_region_analysis``) it shows more of them safe. The gait
 evaluation's joint loop updates each rotation entry from entries that other fusions still read,
-and it ran 5-6% faster with the analysis at 100 and 1,024 gaits on a 2-core AMD EPYC, with the
-same scores to the bit (BENCHMARKS.md).
+and it runs faster on the CPU with the analysis, with the same scores to the bit (measured:
+benchmarks/HISTORY.md, 'Gait evaluation').
 
 Each backend reads its own options and ignores the other's. They are checked once, at the
 first compile, and dropped (with a warning) by an XLA that no longer has them.

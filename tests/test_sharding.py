@@ -18,7 +18,9 @@ import pytest
 
 from naogait_jax.sharding import check_divisible
 
-ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.slow  # every check runs in subprocesses over several XLA devices
+
+ROOT = Path(__file__).resolve().parents[1]
 CHECKS = Path(__file__).resolve().parent / "_sharded_checks.py"
 SCRIPT = ROOT / "scripts" / "run_ga.py"
 N_DEV = 4

@@ -6,6 +6,7 @@ import contextlib
 import dataclasses
 import datetime as _dt
 import json
+import os
 import signal
 import sys
 import time
@@ -30,6 +31,16 @@ def timed(stage: str):
         TIMINGS[stage] = TIMINGS.get(stage, 0.0) + time.perf_counter() - t
 
 
+def _in_gc_callback(frame) -> bool:
+    """Whether ``frame`` runs inside a garbage-collector callback (JAX registers one), where an
+    exception cannot propagate."""
+    while frame is not None:
+        if frame.f_code.co_name == "_xla_gc_callback":
+            return True
+        frame = frame.f_back
+    return False
+
+
 @contextlib.contextmanager
 def interrupts_deferred(second_interrupts: bool = False):
     """Hold SIGINT/SIGTERM back for the block (a record update that must not be torn, or a
@@ -44,6 +55,11 @@ def interrupts_deferred(second_interrupts: bool = False):
     caught: list[int] = []
 
     def handler(signum, frame):
+        if second_interrupts and caught and _in_gc_callback(frame):
+            # Raised here, the interrupt would be swallowed by the garbage collector (which
+            # prints "Exception ignored ... KeyboardInterrupt"): deliver it again just after.
+            threading.Timer(0.01, os.kill, (os.getpid(), signum)).start()
+            return
         caught.append(signum)
         if second_interrupts and len(caught) > 1:
             raise KeyboardInterrupt

@@ -292,7 +292,7 @@ def _int(text: str) -> int:
 
 def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
     """The argument parser; ``list_baselines`` names the evosax baselines in --help (it imports
-    evosax, a second's work, so main() asks for it only when help is shown)."""
+    evosax, which is slow to import, so main() asks for it only when help is shown)."""
     baselines = ", ".join(es_algorithms()) if list_baselines else "see naogait_jax.optim.es"
     p = _Parser(
         prog=PROG,

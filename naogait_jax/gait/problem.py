@@ -15,8 +15,8 @@ def gait_problem(config) -> tuple[Any, Any]:
     fn_batch: X (N, 6) [GaitParams order, SI] -> (F (N, 3) [S m, E J, F_v s/m], violation (N,));
     fn_one: x (6,) -> (F (3,), violation ()), differentiable.
 
-    fn_one is jitted and fn_batch is its vmap: tracing the gait pipeline takes seconds of
-    Python, and vmap of a jitted function batches its cached trace, so the shape checks, the
+    fn_one is jitted and fn_batch is its vmap: tracing the gait pipeline is slow Python
+    work, and vmap of a jitted function batches its cached trace, so the shape checks, the
     initial population, the generation loop (at any batch or device share) and the refinement
     all reuse one trace.
     """

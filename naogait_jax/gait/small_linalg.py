@@ -2,7 +2,8 @@
 
 XLA on the CPU lowers tiny `dot_general`s (a 3x3 product per sample, vmapped over thousands of
 samples) to slow batched-matmul calls; the same products as elementwise multiply-and-sum fuse
-into one loop with their neighbours. Same results, several times faster on the CPU.
+into one loop with their neighbours. Same results, faster on the CPU (measured:
+benchmarks/HISTORY.md, 'Gait evaluation').
 """
 
 from __future__ import annotations

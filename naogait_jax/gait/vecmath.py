@@ -1,17 +1,18 @@
 """sin, cos, atan2 and acos that XLA's CPU backend vectorises, for the gait pipeline's hot loops.
 
-XLA's CPU backend computes these four by calling a scalar library routine per element (6 ns an
-element for sin or cos and 19-21 ns for atan2 or acos on a 2-core AMD EPYC, against 0.9 ns for
-exp, which it expands into vector code), and they were about a quarter of the gait evaluation's
-time. Here they are written in jnp arithmetic, with the single-precision algorithms of the
-Cephes library (S. L. Moshier): a range reduction, then a fixed minimax polynomial, no tables
-and no loops, so XLA vectorises them like any other arithmetic.
+XLA's CPU backend computes these four by calling a scalar library routine per element, far
+slower than exp, which it expands into vector code, and they took a large share of the gait
+evaluation's time (measured: BENCHMARKS.md, 'sin, cos, atan2 and acos'; benchmarks/HISTORY.md,
+'Gait evaluation'). Here they are written in jnp arithmetic, with the single-precision
+algorithms of the Cephes library (S. L. Moshier): a range reduction, then a fixed minimax
+polynomial, no tables and no loops, so XLA vectorises them like any other arithmetic.
 
 * float32 arguments on the CPU and the GPU get these; float64 arguments (x64 runs, the
   references) and other backends get jnp's own functions. A GPU computes jnp's per element in
-  parallel anyway, but the gait evaluation ran 4.5-5.5% faster with these on an H100
-  (BENCHMARKS.md), and both backends then compute the same polynomials.
-* Accuracy, float32 against float64 NumPy (tests/test_vecmath.py): a few float32 ulps, at most
+  parallel anyway, but the gait evaluation runs a little faster with these there too
+  (measured: BENCHMARKS.md, 'Gait evaluation'), and both backends then compute the same
+  polynomials.
+* Accuracy, float32 against float64 NumPy (tests/gait/test_vecmath.py): a few float32 ulps, at most
   4e-7 absolute for |x| <= 8192 (sin, cos), 5e-7 for atan2 and acos.
 * sin and cos serve |x| <= 8192 (the reduction's limit; joint angles are a few rad) and return
   NaN beyond it, for inf and for NaN (jnp's are accurate beyond it; the fast path says so rather

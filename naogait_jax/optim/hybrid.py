@@ -16,10 +16,10 @@ evaluations of one point (the GA's children, the initial population, and the two
 evaluations each refinement makes: its start and its final iterate); ``n_evals_grad`` counts
 ``value_and_grad`` calls of ``fn_one`` (one per refined member per step); ``n_evals`` adds the two,
 i.e. **a gradient counts as one evaluation**. Reverse mode costs a multiple of a forward pass
-(on the gait problem 3.5x on an H100, 7.2x on a 2-core CPU; ``benchmarks/bench_optimisers.py``
-measures it), so weight ``n_evals_grad`` accordingly for a cost-fair comparison. Only
-first-front members are counted: rows padded in to keep shapes static (when the front is
-smaller than ``n_refine``) are refined but discarded and not counted.
+(on the gait problem: BENCHMARKS.md, 'Optimisers on the gait problem', measured with
+``benchmarks/bench_optimisers.py``), so weight ``n_evals_grad`` accordingly for a cost-fair
+comparison. Only first-front members are counted: rows padded in to keep shapes static (when
+the front is smaller than ``n_refine``) are refined but discarded and not counted.
 """
 
 from __future__ import annotations

@@ -40,10 +40,10 @@ For the test problems pass ``Problem.ref_point``. Either way it stays fixed for 
 
 Limits. Sorting keeps a bit-packed ``(N + lambda)**2 / 8`` byte dominance matrix (50 MB at
 ``N = 10,000``, 5 GB at 100,000) and costs ``O((N + lambda)**2 * m)`` per generation plus one
-pass over the matrix per front peeled; see :mod:`naogait_jax.optim.nsga2_ops`. Measured on one H100
-(``benchmarks/bench_nsga2.py``, ZDT1, no history): about 0.2-0.4 ms per generation at N = 1,000,
-1-2.5 ms at 10,000, 0.2-0.35 s at 100,000 (the higher figures from a random start, where there
-are many fronts). ``pop_size >= 4`` (any parity). The evaluation counter is int32.
+pass over the matrix per front peeled; see :mod:`naogait_jax.optim.nsga2_ops`. A generation's
+time on a GPU, from 100 to 100,000: BENCHMARKS.md, 'NSGA-II' (``benchmarks/bench_nsga2.py``; a
+random start, with many fronts, is slower than after burn-in). ``pop_size >= 4`` (any
+parity). The evaluation counter is int32.
 
 The history holds generations 1..G (the state after each step), not the initial population.
 """
@@ -144,7 +144,7 @@ def _fn_n_obj(fn: BatchFn, n: int, d: int, dtype: str, separate: bool = False) -
     repeated call does not trace ``fn`` again); returns the number of objectives.
 
     separate: trace it as ``_evaluate_jit`` (``separate_fn``'s program) does, whose call then
-    finds the trace in jit's cache: a gait pipeline is traced once, not twice (a second or so).
+    finds the trace in jit's cache: a gait pipeline, slow to trace, is traced once, not twice.
     """
     sds = jax.ShapeDtypeStruct((n, d), jnp.dtype(dtype))
     try:
@@ -371,8 +371,9 @@ def nsga2_run(
     ``separate_fn=True`` instead compiles ``fn`` as a program of its own, at the shape
     ``nsga2_init(..., separate_fn=True)`` uses too, and runs the generations as a host loop of
     three compiled calls (variation, ``fn``, survival). For an ``fn`` that takes long to compile
-    (the gait problem: seconds) this compiles it once in all instead of once more for every
-    chunk length; the loop costs about 0.1 ms of dispatch a generation. Same results.
+    (the gait problem) this compiles it once in all instead of once more for every chunk
+    length; the loop adds a little dispatch a generation (measured: benchmarks/HISTORY.md, 'The
+    main job'). Same results.
 
     Chunks compose bitwise: ``run(run(s, k, ..., 25), k, ..., 75)`` equals ``run(s, k, ..., 100)``
     (same ``key`` for every chunk). Compiled once per (fn, config, generations, shapes, dtypes).

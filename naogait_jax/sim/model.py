@@ -79,7 +79,8 @@ SOLVER_LS_ITERATIONS = 4
 """Line-search iterations per Newton step (MuJoCo's default is 50). The walks' line searches end
 within 4: native MuJoCo gives the same verification metrics as with 16 (96 Pareto gaits, largest
 difference 5 mJ of energy). Under vmap MJX runs every one of them for every batch member, so 16
-cost it a third of its speed (bench_solver.py, bench_rollout.py; BENCHMARKS.md)."""
+cost it much of its speed (bench_solver.py, bench_rollout.py; BENCHMARKS.md, 'Solver
+settings' and 'Rollouts')."""
 
 SOLE_THICKNESS = 0.012
 """Thickness of the sole box [m]; only its bottom face touches the floor (visual otherwise)."""

@@ -119,12 +119,13 @@ BACKENDS = ("auto", "mjx", "warp", "native")
 def default_backend() -> str:
     """What backend="auto" picks: "native" on a CPU-only JAX, "mjx" with an accelerator.
 
-    Measured (benchmarks/bench_rollout.py, this model, 2-core Xeon): native mujoco.rollout with
-    2 threads 42-49k physics steps/s at batch 1-256, MJX on the same CPU 3-10k (batch 1-64),
-    so native wins there by 4-15x; MJX on one H100 reaches 2.6M steps/s at batch 8192.
-    "warp" (MuJoCo Warp, replayed as one CUDA graph a step) reaches 4.4M there and simulates
-    1024 walks 1.3x faster, but is not picked: warp-lang is optional, its kernels take about
-    80 s to compile on a fresh machine, and it takes no sharded gaits (BENCHMARKS.md).
+    On a CPU native mujoco.rollout (multithreaded C) steps this model far faster than MJX
+    does; on a GPU MJX's large batches step it faster than native MuJoCo on a CPU. "warp"
+    (MuJoCo Warp, replayed as one CUDA graph a step) is faster than MJX on a GPU, in steps and
+    in whole walks, but is not picked: warp-lang is optional, its kernels take long to compile
+    on a fresh machine, and it takes no sharded gaits (measured with
+    benchmarks/bench_rollout.py: BENCHMARKS.md, 'Rollouts'; benchmarks/HISTORY.md, 'MJX and
+    native MuJoCo rollouts').
     """
     return "native" if jax.default_backend() == "cpu" else "mjx"
 

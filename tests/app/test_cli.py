@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from naogait_jax.app import cli, io
+from naogait_jax.app import cli, io, settings
 from naogait_jax.gait.robot import CONTROL_RATE_HZ, JOINTS
 from naogait_jax.optim import pareto
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "run_ga.py"
 SMALL = {
     "gait": {"n_steps": 3, "samples_per_step": 16, "start_samples": 16, "stop_samples": 16},
@@ -81,6 +81,7 @@ def full_run(tmp_path_factory, small_config) -> Path:
 # ----------------------------------------------------------------------------- a whole run
 
 
+@pytest.mark.slow
 def test_run_writes_every_file(full_run):
     for name in EXPECTED_FILES:
         assert (full_run / name).is_file(), name
@@ -91,6 +92,7 @@ def test_run_writes_every_file(full_run):
     assert not list(full_run.glob(".*.tmp")), "temporary files left behind"
 
 
+@pytest.mark.slow
 def test_config_json_round_trips(full_run):
     saved = json.loads((full_run / io.CONFIG_FILE).read_text())
     s = cli.settings_from_dict(saved)
@@ -104,6 +106,7 @@ def test_config_json_round_trips(full_run):
     assert info["devices"] == 1  # the CPU is one device unless --devices splits it
 
 
+@pytest.mark.slow
 def test_pareto_csv_header_and_units(full_run):
     header, rows = read_rows(full_run / io.PARETO_FILE)
     assert header[:6] == ["T_s", "H_m", "Z1_m", "Z2_m", "Y_m", "Y1_m"]
@@ -120,6 +123,7 @@ def test_pareto_csv_header_and_units(full_run):
         assert sum(int(r[-1]) for r in rows) == 1  # exactly one representative
 
 
+@pytest.mark.slow
 def test_history_csv(full_run):
     header, rows = read_rows(full_run / io.HISTORY_FILE)
     assert header[8:] == ["min_violation"]
@@ -140,6 +144,7 @@ def test_history_csv(full_run):
     assert np.all(np.diff([float(r[7]) for r in rows]) >= 0)
 
 
+@pytest.mark.slow
 def test_best_gait_json(full_run):
     best = json.loads((full_run / io.BEST_GAIT_FILE).read_text())
     assert set(best["params_SI"]) == {"T", "H", "Z1", "Z2", "Y", "Y1"}
@@ -151,6 +156,7 @@ def test_best_gait_json(full_run):
     assert best["seed_table5"]["published_objectives"]["S_mm"] == 211.54
 
 
+@pytest.mark.slow
 def test_trajectory_csv_at_100_hz(full_run):
     header, rows = read_rows(full_run / io.TRAJECTORY_FILE)
     assert header == ["time_s", *JOINTS]
@@ -161,6 +167,7 @@ def test_trajectory_csv_at_100_hz(full_run):
     assert np.all(np.isfinite(data)) and np.all(np.abs(data[:, 1:]) < np.pi)
 
 
+@pytest.mark.slow
 def test_naoqi_json_structure(full_run):
     d = json.loads((full_run / io.NAOQI_FILE).read_text())
     assert d["names"] == list(JOINTS) and len(d["names"]) == 12
@@ -180,6 +187,7 @@ def test_naoqi_json_structure(full_run):
 # ----------------------------------------------------------------------------- resume
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_the_same_result(tmp_path, full_run, small_config):
     out = tmp_path / "killed"
     args = [*BUDGET, "--config", small_config, "--out", out, "--seed", "3", "--quiet"]
@@ -206,6 +214,7 @@ def test_killed_run_resumes_to_the_same_result(tmp_path, full_run, small_config)
     assert best_a["params_SI"] == best_b["params_SI"]
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_a_usable_folder(tmp_path, small_config):
     out = tmp_path / "interrupted"
     gens = 1_000_000  # far more than it can run before the interrupt (about 100 a second)
@@ -353,6 +362,7 @@ def test_verify_without_verifier_or_model_exits_2(tmp_path, capsys, monkeypatch)
     assert ("verify" in err or "model" in err) and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_bad_arguments_as_a_subprocess(tmp_path):
     for args in (["--pop", "0"], ["--algo", "nope", "--out", str(tmp_path / "o")]):
         r = run_cli(args, timeout=120)
@@ -424,6 +434,7 @@ def test_nondominated_mask_matches_brute_force():
         assert mask[i] == (v[i] <= 0 and not dominated)
 
 
+@pytest.mark.slow
 def test_processes_checking_one_folder_at_once_do_not_collide(tmp_path):
     """The processes of a --distributed run check the results folder at the same moment: one's
     write test must not remove the other's file (it did, and a run failed to start)."""
@@ -480,6 +491,7 @@ def _copy_run(src: Path, dst: Path) -> Path:
     return dst
 
 
+@pytest.mark.slow
 def test_a_folder_in_use_is_refused_and_a_dead_holder_never_blocks(tmp_path, capsys):
     out = tmp_path / "busy"
     out.mkdir()
@@ -504,6 +516,7 @@ def test_a_folder_in_use_is_refused_and_a_dead_holder_never_blocks(tmp_path, cap
     assert str(os.getpid()) in (out / io.LOCK_NAME).read_text()
 
 
+@pytest.mark.slow
 def test_a_refused_resume_rewrites_nothing(tmp_path, full_run, capsys):
     out = _copy_run(full_run, tmp_path / "done")
     results = lambda: {
@@ -531,6 +544,7 @@ def _drop_key(path: Path, key: str) -> None:
         (lambda p: p.unlink(), "is missing"),
     ],
 )
+@pytest.mark.slow
 def test_a_damaged_checkpoint_gets_one_line(damage, words, tmp_path, full_run, capsys):
     out = _copy_run(full_run, tmp_path / "run")
     damage(out / io.CHECKPOINT_FILE)
@@ -541,6 +555,7 @@ def test_a_damaged_checkpoint_gets_one_line(damage, words, tmp_path, full_run, c
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_a_damaged_checkpoint_resumes_from_the_previous_one(tmp_path, full_run):
     out = _copy_run(full_run, tmp_path / "run")
     _, prev = io.load_checkpoint(out / io.CHECKPOINT_PREV_FILE)
@@ -555,12 +570,14 @@ def test_a_damaged_checkpoint_resumes_from_the_previous_one(tmp_path, full_run):
 # ----------------------------------------------------------------------------- output
 
 
+@pytest.mark.slow
 def test_history_has_min_violation_every_generation(full_run):
     header, rows = read_rows(full_run / io.HISTORY_FILE)
     col = header.index("min_violation")
     assert rows and all(np.isfinite(float(r[col])) for r in rows), [r[col] for r in rows]
 
 
+@pytest.mark.slow
 def test_summary_is_short_and_lists_only_what_was_written(tmp_path, full_run, capsys):
     out = _copy_run(full_run, tmp_path / "again")
     assert cli.main(["--resume", "--out", str(out), "--no-plots"]) == 0
@@ -584,6 +601,7 @@ def test_more_cpu_devices_than_cores_warns(monkeypatch):
     assert cli.choose_devices(2, 12)[1] is None
 
 
+@pytest.mark.slow
 def test_two_ctrl_c_leave_no_traceback(tmp_path, small_config):
     out = tmp_path / "twice"
     args = ["--pop", "12", "--gens", "1000000", "--checkpoint-every", "2", "--chunk", "2"]
@@ -608,3 +626,48 @@ def test_two_ctrl_c_leave_no_traceback(tmp_path, small_config):
             proc.kill()
     assert proc.returncode == 130, err[-3000:]
     assert "Traceback" not in err and "Exception ignored" not in err, err[-3000:]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", [*cli.GA_ALGORITHMS, *settings.es_algorithms()])
+def test_every_algo_runs_end_to_end(algo, tmp_path, small_config, capsys):
+    """Each --algo choice (NSGA-II, its two refinement variants, every evosax baseline) runs the
+    tiny budget to a complete results folder."""
+    out = tmp_path / algo
+    args = [*BUDGET, "--config", small_config, "--algo", algo, "--out", out, "--quiet"]
+    code = cli.main([*map(str, args), "--no-plots"])
+    assert code == 0, capsys.readouterr().err[-3000:]
+    info = json.loads((out / io.RUN_INFO_FILE).read_text())
+    assert info["status"] == "complete" and info["generation"] == 4
+    header, rows = read_rows(out / io.PARETO_FILE)
+    assert header[:6] == ["T_s", "H_m", "Z1_m", "Z2_m", "Y_m", "Y1_m"]
+    assert len(rows) >= 1 or algo not in cli.GA_ALGORITHMS  # a baseline's one best may not be
+    _, hist = read_rows(out / io.HISTORY_FILE)
+    assert [int(r[0]) for r in hist][-1] == 4
+    for name in (io.BEST_GAIT_FILE, io.TRAJECTORY_FILE, io.NAOQI_FILE, io.HISTORY_FILE):
+        assert (out / name).stat().st_size > 0, name
+
+
+def test_a_second_interrupt_in_a_gc_callback_is_delivered_after_it():
+    """A second Ctrl-C that lands in JAX's garbage-collector callback (where an exception is
+    swallowed, printing "Exception ignored") is delivered again just after it returns."""
+    from naogait_jax.app import record
+
+    where = []
+
+    def _xla_gc_callback():  # named as JAX's: the handler cannot raise in it
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(100_000):  # the handler runs between these bytecodes
+            pass
+        return "returned"
+
+    with pytest.raises(KeyboardInterrupt):
+        with record.interrupts_deferred(second_interrupts=True):
+            os.kill(os.getpid(), signal.SIGINT)  # the first: held until the block ends
+            try:
+                where.append(_xla_gc_callback())
+            except KeyboardInterrupt:
+                where.append("raised inside")
+            time.sleep(2)  # the second, delivered again: raised here
+            where.append("not raised")
+    assert where == ["returned"]

@@ -19,9 +19,8 @@ ROUNDTRIP_TOL = 2e-5  # float32 FK(IK(FK(q))) vs FK(q)
 
 
 @pytest.fixture(scope="module")
-def mj():
-    m = model.load_model()
-    return m, mujoco.MjData(m)
+def mj(nao_model):
+    return nao_model, mujoco.MjData(nao_model)
 
 
 def _random_q(rng, side, n):
@@ -53,6 +52,7 @@ def test_fk_matches_mujoco(mj, side):
         np.testing.assert_allclose(T[:3, :3], d.site_xmat[site].reshape(3, 3), atol=FK_TOL)
 
 
+@pytest.mark.slow
 def test_link_coms_and_whole_body_com_match_mujoco(mj):
     m, d = mj
     rng = np.random.default_rng(1)
@@ -112,6 +112,7 @@ def _reachable_config(draw):
     return side, np.asarray(q)
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(_reachable_config())
 def test_ik_inverts_fk(case):
@@ -123,6 +124,7 @@ def test_ik_inverts_fk(case):
     np.testing.assert_allclose(np.asarray(T2), np.asarray(T), atol=ROUNDTRIP_TOL)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("side", robot.SIDES)
 def test_unreachable_target_is_finite_and_flagged(side):
     sign = robot.side_sign(side)
@@ -137,6 +139,7 @@ def test_unreachable_target_is_finite_and_flagged(side):
         assert np.isfinite(float(g))
 
 
+@pytest.mark.slow
 def test_gradients_against_finite_differences():
     with jax.enable_x64(True):
         q = jnp.asarray([0.1, 0.05, -0.4, 0.8, -0.4, -0.05])
@@ -159,6 +162,7 @@ def test_batched_and_jit_compiles_once():
     assert a.shape == (8, 4, 4) and len(traces) == 1
 
 
+@pytest.mark.slow
 def test_float64_agrees_with_float32():
     rng = np.random.default_rng(5)
     q = _random_q(rng, "left", 4)

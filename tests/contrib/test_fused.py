@@ -118,6 +118,7 @@ def test_only_scalar_inputs_are_accepted():
         scalarize.run_lanes(lambda v: v * 2.0, [jnp.zeros(3)], [jnp.zeros(WIDTH)], WIDTH)
 
 
+@pytest.mark.slow
 @settings(max_examples=6, deadline=None)
 @given(T=st.floats(0.1, 1.5), n=st.integers(2, 6), sps=st.integers(4, 40))
 def test_sample_time_is_the_grid(T, n, sps):
@@ -139,6 +140,7 @@ def _population(n, seed):
     return GaitParams(*(jnp.asarray(x[:, i], jnp.float32) for i in range(6)))
 
 
+@pytest.mark.slow
 def test_fused_kernel_scores_equal_evaluate():
     """The kernel (interpreted, op by op) against evaluate's XLA program: the same scores to
     float32 rounding of the sums' order, for 6 gaits padded to a block of 8."""
@@ -153,6 +155,7 @@ def test_fused_kernel_scores_equal_evaluate():
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=2e-5, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_fused_kernel_lowers_for_triton():
     """Every operation the kernel emits has a Triton lowering (checked without a GPU)."""
     p = _population(200, 1)

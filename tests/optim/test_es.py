@@ -85,6 +85,7 @@ def test_same_key_same_result_and_keys_differ():
 @pytest.mark.parametrize(
     "algorithm", [a for a in ES_ALGORITHMS if a not in ("cma_es", "simple_ga")]
 )
+@pytest.mark.slow
 def test_other_algorithms_run_and_improve(algorithm):
     res = run_es(
         two_spheres,

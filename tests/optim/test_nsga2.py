@@ -311,6 +311,7 @@ def test_compiles_once() -> None:
     assert int(r.state.generation) == _GENS
 
 
+@pytest.mark.slow
 def test_chunked_run_equals_single_run_bitwise() -> None:
     cfg, key, fn = NSGA2Config(), jax.random.key(7), _counted_zdt1
     lo, up = _SMALL.lower, _SMALL.upper
@@ -332,6 +333,7 @@ def test_chunked_run_equals_single_run_bitwise() -> None:
     _assert_trees_equal(s4, nsga2_run(s0, key, fn, lo, up, cfg, _CHUNK, _SMALL_REF)[0])
 
 
+@pytest.mark.slow
 def test_separate_fn_equals_scan_bitwise() -> None:
     """fn compiled as its own program (one shape for the initial population and the padded
     children) gives the scan's run: TNK rounds the same at any batch size. The seed preset's
@@ -354,6 +356,7 @@ def test_separate_fn_equals_scan_bitwise() -> None:
     assert int(b.n_evals) == _POP + 15 * _GENS  # padded rows are not counted
 
 
+@pytest.mark.slow
 def test_callback_chunks_do_not_change_result() -> None:
     seen = []
 
@@ -372,6 +375,7 @@ def test_callback_chunks_do_not_change_result() -> None:
     assert stopped.history["n_evals"].shape == (_CHUNK,)
 
 
+@pytest.mark.slow
 def test_hv_host_backend_agrees_with_jax() -> None:
     r_jax = _run()  # "auto" is the JAX backend for 2 objectives
     r_host = _run(config=NSGA2Config(hv_backend="host"))
@@ -385,6 +389,7 @@ def test_hv_host_backend_agrees_with_jax() -> None:
     assert r_host.history["hypervolume"][-1] > 0
 
 
+@pytest.mark.slow
 def test_no_ref_point_history() -> None:
     """Without a reference point nsga2_run records no volume and finalize_history gives NaN."""
     s0 = nsga2_init(jax.random.key(0), _counted_zdt1, _SMALL.lower, _SMALL.upper, _POP)
@@ -429,6 +434,7 @@ def _hostile(X):
     return F, jnp.where(X[:, 2] > 0.95, jnp.nan, v)
 
 
+@pytest.mark.slow
 def test_infeasible_start_and_nan_rows() -> None:
     key = jax.random.key(5)
     s0 = nsga2_init(jax.random.split(key)[0], _hostile, _SMALL.lower, _SMALL.upper, _POP)
@@ -513,6 +519,7 @@ def test_bad_input_raises_before_compiling(kwargs, match) -> None:
 # ----------------------------------------------------------------------------- x64
 
 
+@pytest.mark.slow
 def test_runs_under_x64() -> None:
     code = textwrap.dedent(
         """

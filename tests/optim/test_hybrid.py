@@ -65,6 +65,7 @@ def hyb():
     )
 
 
+@pytest.mark.slow
 def test_hybrid_runs_and_beats_plain_nsga2(hyb, plain):
     assert hyb.X.shape == (POP, D) and hyb.F.shape == (POP, 2)
     assert bool(jnp.all((hyb.X >= LOWER) & (hyb.X <= UPPER)))
@@ -83,6 +84,7 @@ def test_hybrid_runs_and_beats_plain_nsga2(hyb, plain):
     np.testing.assert_allclose(hyb.F, zdt1_batch(hyb.X)[0], rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_evaluation_counting(hyb):
     h, rh = hyb.history, hyb.refine_history
     lam = NSGA2Config().n_offspring(POP)
@@ -97,6 +99,7 @@ def test_evaluation_counting(hyb):
     assert h["n_evals_grad"][9] == 0 and h["n_evals_grad"][10] == rh["n_evals_grad"][0]
 
 
+@pytest.mark.slow
 def test_no_gradient_steps_is_plain_nsga2_bitwise(plain):
     res = hybrid(
         zdt1_batch,

@@ -75,6 +75,7 @@ def test_program_calls_no_library_routine() -> None:
         assert f"stablehlo.{op}" not in hlo and f"chlo.{op}" not in hlo
 
 
+@pytest.mark.slow
 @fast
 def test_derivatives_match_jnp_to_second_order() -> None:
     x = jnp.linspace(-0.95, 0.95, 201, dtype=jnp.float32)

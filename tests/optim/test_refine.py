@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+import pytest
 
 from naogait_jax.optim.refine import better, refine, scalarise, tchebycheff_weights
 
@@ -62,6 +63,7 @@ def test_deb_rule():
     assert not better(jnp.nan, 0.0, 2.0, 0.0)
 
 
+@pytest.mark.slow
 def test_refine_zdt1_improves_never_degrades_and_approaches_front():
     X = near_front_set(jax.random.PRNGKey(0))
     res = refine(zdt1_one, X, lower=LOWER, upper=UPPER, steps=100, learning_rate=1e-2)

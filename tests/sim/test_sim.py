@@ -74,6 +74,7 @@ def test_initial_pose_puts_soles_on_the_floor() -> None:
     np.testing.assert_allclose(qpos[3:7], [1.0, 0.0, 0.0, 0.0])  # upright torso
 
 
+@pytest.mark.slow
 def test_shapes_and_finite(native) -> None:
     metrics, trace = native
     n = len(GAITS)
@@ -95,6 +96,7 @@ def test_shapes_and_finite(native) -> None:
     np.testing.assert_allclose(metrics.planned_speed, GAITS[:, 1] / GAITS[:, 0], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_standing_stays_up(native_position) -> None:
     m, trace = native_position
     assert not m.fell[STAND] and not m.flagged[STAND]
@@ -108,6 +110,7 @@ def test_standing_stays_up(native_position) -> None:
     np.testing.assert_allclose(weight, sim.robot.TOTAL_MASS * 9.81, rtol=0.02)
 
 
+@pytest.mark.slow
 def test_impossible_gait_caught(native) -> None:
     m, _ = native
     assert m.fell[IMPOSSIBLE] or m.flagged[IMPOSSIBLE]
@@ -285,7 +288,7 @@ def test_verify_cli_bad_folder(tmp_path) -> None:
     import sys
     from pathlib import Path
 
-    script = Path(__file__).resolve().parent.parent / "scripts" / "verify.py"
+    script = Path(__file__).resolve().parents[2] / "scripts" / "verify.py"
     res = subprocess.run(
         [sys.executable, str(script), str(tmp_path / "absent")], capture_output=True, text=True
     )
@@ -340,6 +343,7 @@ FRONT_GAIT = np.array([0.90, 0.0931, 0.0, 0.1801, 0.0599, -0.0202])
 LOW_LIFT, LIFT = 0.0007, 0.015
 
 
+@pytest.mark.slow
 def test_verdict_plain_servo_skates_feedforward_walks() -> None:
     gaits = np.stack([FRONT_GAIT] * 3)
     gaits[:, 2] = (LOW_LIFT, LIFT, LIFT)
@@ -382,7 +386,9 @@ def test_walk_metrics_on_a_made_up_rollout() -> None:
 # (it drags its feet at 85% of its speed), one without sway and a short fast one (both fall).
 VERDICT_GAITS = np.vstack(
     [
-        np.loadtxt(Path(__file__).parent / "data" / "front_sample.csv", delimiter=",", skiprows=1),
+        np.loadtxt(
+            Path(__file__).parents[1] / "data" / "front_sample.csv", delimiter=",", skiprows=1
+        ),  # fmt: skip
         [0.70, 0.0798, 0.020, 0.185, 0.0359, -0.0265],
         [0.80, 0.06, 0.0, 0.185, 0.0, 0.0],
         [0.80, 0.06, 0.015, 0.185, 0.0, 0.0],
@@ -417,6 +423,7 @@ def test_walking_representative() -> None:
     assert verify.walking_representative(gaits, np.zeros(5, bool)) is None
 
 
+@pytest.mark.slow
 def test_exported_commands_are_what_the_simulation_sends() -> None:
     from naogait_jax.app import io
     from naogait_jax.gait.params import DEFAULT_CONFIG
@@ -453,11 +460,13 @@ def test_no_warp_message_without_the_warp_extra() -> None:
     assert "warp" not in (r.stdout + r.stderr).lower(), r.stdout + r.stderr
 
 
-def test_balance_feedback_zero_gains_is_the_open_loop_and_rights_a_forward_torso() -> None:
+@pytest.mark.slow
+def test_balance_feedback_zero_gains_is_the_open_loop_and_rights_a_forward_torso(
+    front_sample,
+) -> None:
     from naogait_jax.sim import servo
 
-    gaits = np.loadtxt(Path(__file__).parent / "data" / "front_sample.csv", delimiter=",",
-                       skiprows=1)[[0, 3]]  # fmt: skip
+    gaits = front_sample[[0, 3]]
     p = GaitParams(*gaits.T)
     lean = sim.ModelError(torso_com=(0.010, 0.0, 0.0))  # 10 mm further forward than planned
     ff = sim.simulate(p, steady_steps=4, backend="native", model_error=lean)
@@ -482,9 +491,8 @@ def test_balance_feedback_zero_gains_is_the_open_loop_and_rights_a_forward_torso
 
 
 @pytest.mark.slow
-def test_mjx_balance_feedback_agrees_with_native() -> None:
-    gaits = np.loadtxt(Path(__file__).parent / "data" / "front_sample.csv", delimiter=",",
-                       skiprows=1)[[0, 10]]  # fmt: skip
+def test_mjx_balance_feedback_agrees_with_native(front_sample) -> None:
+    gaits = front_sample[[0, 10]]
     p = GaitParams(*gaits.T)
     kw = dict(steady_steps=2, controller="feedforward+balance",
               model_error=sim.ModelError(torso_com=(0.010, 0.0, 0.0)))  # fmt: skip

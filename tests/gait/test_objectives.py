@@ -34,6 +34,7 @@ def _reachable_gaits(n, seed):
     return np.asarray(out)
 
 
+@pytest.mark.slow
 def test_population_shapes_finite_and_compiled_once():
     rng = np.random.default_rng(0)
     x = rng.uniform(LO, HI, size=(16, 6)).astype(np.float32)
@@ -48,6 +49,7 @@ def test_population_shapes_finite_and_compiled_once():
     assert objectives._evaluate_batch._cache_size() == before
 
 
+@pytest.mark.slow
 def test_cpu_chunks_divide_the_population_and_score_alike():
     c = objectives.CPU_CHUNK
     for n in range(1, 5 * c):
@@ -85,6 +87,7 @@ def test_matches_reference_on_random_gaits():
         assert float(ev.diagnostics["E_torque"][i]) == pytest.approx(d["E_torque"], rel=REF_RTOL)
 
 
+@pytest.mark.slow
 def test_plan_matches_reference_in_float64():
     with jax.enable_x64(True):
         from naogait_jax.gait.plan import plan_gait
@@ -102,6 +105,7 @@ def test_plan_matches_reference_in_float64():
             np.testing.assert_allclose(np.asarray(getattr(pl, key)), r[key], atol=tol, err_msg=key)
 
 
+@pytest.mark.slow
 def test_report_matches_evaluate():
     """The results' report program, compiled without XLA's backend optimisations, scores a gait
     as the optimiser's program does, and samples the walk at 100 Hz over its whole length."""
@@ -123,6 +127,7 @@ def test_report_matches_evaluate():
     assert rep["violation"] > 0.0  # the last gait is out of reach
 
 
+@pytest.mark.slow
 def test_out_of_bounds_and_unreachable_are_flagged_not_nan():
     cases = {
         "bounds": GaitParams(T=1.4, H=-0.05, Z1=0.03, Z2=0.25, Y=0.2, Y1=0.09),
@@ -140,6 +145,7 @@ def test_out_of_bounds_and_unreachable_are_flagged_not_nan():
     assert float(ev.diagnostics["reach"]) > 0.0
 
 
+@pytest.mark.slow
 def test_gradient_matches_finite_differences():
     with jax.enable_x64(True):
         x = jnp.asarray(np.asarray(SEED_TABLE5._replace(Z1=0.018).to_array()))
@@ -156,11 +162,13 @@ def test_gradient_matches_finite_differences():
             assert g[i] == pytest.approx(fd, rel=1e-4, abs=1e-6), i
 
 
+@pytest.mark.slow
 def test_research_example_runs():
-    path = Path(__file__).resolve().parent.parent / "docs" / "examples" / "research_api.py"
+    path = Path(__file__).resolve().parents[2] / "docs" / "examples" / "research_api.py"
     runpy.run_path(str(path), run_name="__main__")
 
 
+@pytest.mark.slow
 def test_violation_positive_never_nan_outside_the_domain():
     """Absurd finite parameters and non-finite ones are infeasible: a positive violation (or
     +inf), never NaN, so that both `v <= 0` and `v > 0` answer."""
@@ -194,6 +202,7 @@ def test_config_rejects_non_finite_and_unreachable_values(field, value):
         GaitConfig(**{field: value})
 
 
+@pytest.mark.slow
 def test_clearance_and_speed_floors_match_the_reference():
     """A gait that lifts its foot 5 mm and walks at 0.014 m/s: the JAX terms against the
     reference's (which measures the swing foot's path at mid-swing), and 0 under SEED_CONFIG."""
@@ -211,14 +220,14 @@ def test_clearance_and_speed_floors_match_the_reference():
     assert float(seed.diagnostics["walk_speed"][0]) == 0.0
 
 
-def test_reference_point_bounds_every_feasible_gait():
+@pytest.mark.slow
+def test_reference_point_bounds_every_feasible_gait(front_sample):
     """The problem's hypervolume reference point lies beyond every feasible gait's objectives
     (so it is one point for all runs): 20 gaits of a default front and the fastest of the
     bounds' corners that stay feasible."""
     from naogait_jax.gait.params import DEFAULT_CONFIG
 
-    front = Path(__file__).parent / "data" / "front_sample.csv"
-    x = np.loadtxt(front, delimiter=",", skiprows=1).astype(np.float32)
+    x = front_sample.astype(np.float32)
     ev = objectives.evaluate(GaitParams.from_array(x), DEFAULT_CONFIG)
     feasible = np.asarray(ev.violation) <= 0
     assert feasible.sum() >= 15

@@ -14,15 +14,15 @@ import pytest
 from naogait_jax.gait import robot
 from naogait_jax.sim import model as nm
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 EXACT = 1e-12  # numbers copied from robot.py through the XML text round-trip exactly
 ATOL_KIN = 1e-9  # forward-kinematics composition (a few float64 products)
 ROLL = (1, 5)  # HipRoll, AnkleRoll: the mirrored-range joints
 
 
 @pytest.fixture(scope="module")
-def model() -> mujoco.MjModel:
-    return nm.load_model()
+def model(nao_model) -> mujoco.MjModel:
+    return nao_model
 
 
 def _zero_pose_data(model: mujoco.MjModel) -> mujoco.MjData:
@@ -76,6 +76,7 @@ def test_model_file_is_up_to_date() -> None:
     assert res.returncode == 0, res.stderr
 
 
+@pytest.mark.slow
 def test_check_detects_stale_file(tmp_path: Path) -> None:
     stale = tmp_path / "nao.xml"
     stale.write_text(nm.mjcf_text().replace("nao_lower", "stale", 1))

@@ -88,6 +88,7 @@ def _walk_signals(params, config):
     return tl, f
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["seed", "smooth"])
 def test_whole_walk_is_continuous_at_every_phase_boundary(profile):
     """Position, velocity and acceleration of hip and ankles match on both sides of each knot."""

@@ -52,6 +52,7 @@ def test_support_polygon_distance():
     assert float(d_far) == pytest.approx(-np.linalg.norm(np.asarray(p) - corner), abs=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sample", [5, 40, 52, 75])
 def test_torques_match_mj_inverse(sample):
     """Each base foot's torques equal MuJoCo's inverse dynamics with that foot carrying the robot.
@@ -105,6 +106,7 @@ def test_torques_match_mj_inverse(sample):
         np.testing.assert_allclose(np.asarray(s.zmp), np.asarray(z), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_body_accelerations_are_time_derivatives():
     """Recursive body kinematics equals second derivatives of the body frames (autodiff)."""
     with jax.enable_x64(True):
@@ -125,6 +127,7 @@ def test_body_accelerations_are_time_derivatives():
             np.testing.assert_allclose(np.asarray(s.com_acc), np.asarray(acc), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_unrolled_joint_loop_equals_rolled():
     """The joint loop unrolled (`kinematics._CHAIN_UNROLL`, a tuning knob) computes what the
     rolled loop (every backend's default) does."""
