@@ -2,10 +2,11 @@
 
 The tests mirror the package (``tests/gait/``, ``tests/optim/``, ``tests/sim/``,
 ``tests/reference/``, ``tests/app/``, ``tests/contrib/``; the shared top-level modules and the
-layout at the top). Tiers: ``python -m pytest -m "not slow"`` is the quick tier (a few minutes
-at most on 2 cores: the unit checks of every layer); ``python -m pytest`` (the README's, CI's)
-runs everything, the ``slow`` tests too (whole runs of the command line, walks in MuJoCo,
-sharded runs in subprocesses, long optimisations).
+layout at the top). Tiers: ``python -m pytest -m "not slow" -n 2`` is the quick tier (the unit
+checks of every layer; two pytest-xdist workers); ``python -m pytest`` (the README's, CI's) runs
+everything, the ``slow`` tests too (whole runs of the command line, walks in MuJoCo, sharded
+runs in subprocesses, long compiles and optimisations), in one process: the slow tests use
+both cores themselves, and two workers beside them run slower, not faster.
 """
 
 from __future__ import annotations
