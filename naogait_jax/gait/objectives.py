@@ -41,7 +41,7 @@ VIOLATION_TERMS: tuple[str, ...] = (
     "clearance",
     "walk_speed",
 )
-SAGITTAL = np.array([2, 3, 4, 8, 9, 10])  # HipPitch, KneePitch, AnklePitch of both legs
+SAGITTAL = robot.SAGITTAL
 
 
 def _sagittal(x: Array) -> Array:

@@ -36,6 +36,9 @@ JOINTS: tuple[str, ...] = tuple("L" + j for j in LEG_JOINTS) + tuple("R" + j for
 
 SIDES: tuple[str, ...] = ("left", "right")
 
+SAGITTAL = np.array([2, 3, 4, 8, 9, 10])
+"""Indices into JOINTS of the sagittal joints (HipPitch, KneePitch, AnklePitch of both legs)."""
+
 # --- geometry [H25; seed T1, T3] -------------------------------------------------------------
 HIP_OFFSET_Y = 0.050  # [H25] hip joints at y = +-50 mm; seed T3 row 7: a = 50 mm
 HIP_OFFSET_Z = 0.085  # [H25] hip joints 85 mm below the torso origin

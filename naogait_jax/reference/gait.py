@@ -77,7 +77,7 @@ _TAU = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
 _D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0  # first derivative, times 1/h
 _D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0  # second derivative, times 1/h^2
 
-SAGITTAL = np.array([2, 3, 4, 8, 9, 10])  # HipPitch, KneePitch, AnklePitch of both legs
+SAGITTAL = robot.SAGITTAL
 MAX_SPEED = np.tile(robot.JOINT_MAX_SPEED, 2)  # (12,) rad/s
 MAX_TORQUE = np.tile(robot.JOINT_STALL_TORQUE, 2)  # (12,) N m, the motors' peak
 VIOLATION_TERMS = ("bounds", "joint_limits", "reach", "zmp", "speed", "torque", "ground",

@@ -20,7 +20,7 @@ import numpy as np
 from naogait_jax.gait import robot
 from naogait_jax.sim import model as nm
 
-SAGITTAL = np.array([2, 3, 4, 8, 9, 10])  # HipPitch, KneePitch, AnklePitch of both legs
+SAGITTAL = robot.SAGITTAL
 CONTACT_SLOTS = 4  # contacts read per sole (a box on a plane makes at most 4)
 
 
