@@ -11,7 +11,6 @@ checkpointed atomically at chunk boundaries every ``checkpoint_every`` generatio
 
 from __future__ import annotations
 
-import functools
 import math
 import sys
 import time
@@ -32,56 +31,27 @@ from naogait_jax.app.settings import PROG, HybridSettings, RunSettings, UsageErr
 from naogait_jax.gait.problem import gait_problem
 
 
-def _refine_front_impl(state, lower, upper, learning_rate, penalty, *, fn_one, config, steps,
-                       n_refine, eps, temperature):  # fmt: skip
-    """hybrid.refine_front with the CLI's settings (Adam; the learning rate is traced)."""
-    from naogait_jax.optim.hybrid import refine_front
-
-    return refine_front(
-        state,
-        fn_one,
-        lower,
-        upper,
-        learning_rate,
-        penalty,
-        config=config,
-        grad_steps=steps,
-        n_refine=n_refine,
-        eps=eps,
-        temperature=temperature,
-    )
-
-
-@functools.lru_cache(maxsize=1)
-def _refine_front_jit():
-    from naogait_jax import xla_options
-
-    return xla_options.jit(
-        _refine_front_impl,
-        static_argnames=("fn_one", "config", "steps", "n_refine", "eps", "temperature"),
-    )
-
-
 def _refine_front(state, problem_one, lower, upper, rs, pop_size: int, nsga2_config):
     """One refinement of ``state``'s first front with RefineSettings or HybridSettings ``rs``
     (``steps`` or ``grad_steps`` gradient steps); returns (state, metrics)."""
+
     import jax.numpy as jnp
 
-    steps = rs.grad_steps if isinstance(rs, HybridSettings) else rs.steps
-
     from naogait_jax import sharding as shd
+    from naogait_jax.optim.hybrid import refine_front_jit
 
+    steps = rs.grad_steps if isinstance(rs, HybridSettings) else rs.steps
     sharding = shd.sharding_of(state.X)
     dt = state.X.dtype
-    new, metrics = _refine_front_jit()(
+    new, metrics = refine_front_jit(
         state,
+        problem_one,
         lower,
         upper,
         jnp.asarray(rs.learning_rate, dt),
         jnp.asarray(rs.penalty, dt),
-        fn_one=problem_one,
         config=nsga2_config,
-        steps=int(steps),
+        grad_steps=int(steps),
         n_refine=int(rs.n_refine or pop_size),
         eps=float(rs.eps),
         temperature=float(rs.temperature),
@@ -210,7 +180,7 @@ def run_ga(
     import jax
 
     from naogait_jax.gait.params import search_bounds
-    from naogait_jax.optim.nsga2 import finalize_history, nsga2_run
+    from naogait_jax.optim.nsga2 import Chunk, nsga2_loop
     from naogait_jax.sharding import to_host
 
     if devices is not None and len(devices) < 2:
@@ -250,67 +220,58 @@ def run_ga(
             rec.refined = False  # --gens extended a refined run: refine again at the end
         bar = _Progress(G, rec.generation, settings.algo, quiet)
         last_ckpt = rec.generation
-        while rec.generation < G:
-            # A signal during the chunk is held until the chunk is committed, then ends the run
-            # at this safe point (a second one ends it at once). Raised from inside the chunk's
-            # many compiled calls instead, an interrupt could be lost in JAX's dispatch.
-            with interrupts_deferred(second_interrupts=True):
-                g0, evals0 = rec.generation, int(rec.state.n_evals)
-                n = min(rec.chunk, G - g0)
-                t_chunk = time.perf_counter()
-                state, metrics = nsga2_run(
-                    rec.state, k_run, fn, lower, upper, settings.nsga2, n, rec.ref_point,
-                    separate_fn=True,
-                )  # fmt: skip
-                hist = finalize_history(metrics, rec.ref_point)  # waits for the chunk
-                refine_metrics = None
-                if (
-                    settings.algo == "hybrid"
-                    and n == settings.hybrid.grad_every
-                    and (settings.hybrid.grad_steps > 0)
-                ):
-                    before = state
-                    state, refine_metrics = _refine_front(
-                        state, fn_one, lower, upper, settings.hybrid, settings.pop_size,
-                        settings.nsga2,
-                    )  # fmt: skip
-                jax.block_until_ready(state)
-                # The chunk is complete: commit it as a whole (even a second signal waits for
-                # the commit).
-                with interrupts_deferred():
-                    t_end = time.perf_counter()
-                    TIMINGS["generations_s"] = TIMINGS.get("generations_s", 0.0) + t_end - t_chunk
-                    rec.state = state
-                    for i in range(n):
-                        append_row(
-                            rec.history,
-                            generation=g0 + i + 1,
-                            n_evals=int(hist["n_evals"][i]) + rec.extra_evals,
-                            hypervolume=float(hist["hypervolume"][i]),
-                            feasible_fraction=float(hist["feasible_fraction"][i]),
-                            best=np.asarray(hist["best"][i], np.float64),
-                            elapsed_s=base + (t_chunk - t0) + (t_end - t_chunk) * (i + 1) / n,
-                            min_violation=float(hist["min_violation"][i]),
-                        )
-                    if refine_metrics is not None:  # counted from the next generation, as hybrid()
-                        _record_refinement(rec, before, refine_metrics)
-                    rec.elapsed = elapsed()
-                    due = rec.generation - last_ckpt >= settings.checkpoint_every
-                    if due or rec.generation == G:
-                        save_checkpoint(out, settings, rec)
-                        last_ckpt = rec.generation
-                evals = int(hist["n_evals"][-1]) - evals0
-                bar.update(
-                    n,
-                    evals / max(t_end - t_chunk, 1e-9),
-                    float(hist["hypervolume"][-1]),
-                    float(hist["feasible_fraction"][-1]),
-                    hist["best"][-1],
-                )
-                if stop_after is not None and stop_after <= rec.generation < G:
+        hy = settings.hybrid
+
+        def refine_chunk(state, n: int):  # --algo hybrid: after every whole chunk
+            if settings.algo != "hybrid" or n != hy.grad_every or hy.grad_steps <= 0:
+                return state, None
+            return _refine_front(state, fn_one, lower, upper, hy, settings.pop_size, settings.nsga2)
+
+        def commit(c: Chunk) -> bool:
+            """Record a finished chunk; True stops the run (--stop-after)."""
+            nonlocal last_ckpt
+            hist, n = c.history, len(c.history["n_evals"])
+            g0, evals0 = rec.generation, int(rec.state.n_evals)
+            t_end = time.perf_counter()
+            t_chunk = t_end - c.seconds
+            # The chunk is complete: commit it as a whole (even a second signal waits for it).
+            with interrupts_deferred():
+                TIMINGS["generations_s"] = TIMINGS.get("generations_s", 0.0) + c.seconds
+                rec.state = c.state
+                for i in range(n):
+                    append_row(
+                        rec.history,
+                        generation=g0 + i + 1,
+                        n_evals=int(hist["n_evals"][i]) + rec.extra_evals,
+                        hypervolume=float(hist["hypervolume"][i]),
+                        feasible_fraction=float(hist["feasible_fraction"][i]),
+                        best=np.asarray(hist["best"][i], np.float64),
+                        elapsed_s=base + (t_chunk - t0) + c.seconds * (i + 1) / n,
+                        min_violation=float(hist["min_violation"][i]),
+                    )
+                if c.extra is not None:  # counted from the next generation, as hybrid()
+                    _record_refinement(rec, c.before, c.extra)
+                rec.elapsed = elapsed()
+                if rec.generation - last_ckpt >= settings.checkpoint_every or rec.generation == G:
                     save_checkpoint(out, settings, rec)
-                    rec.status = "stopped"
-                    return rec
+                    last_ckpt = rec.generation
+            evals = int(hist["n_evals"][-1]) - evals0
+            bar.update(n, evals / max(c.seconds, 1e-9), float(hist["hypervolume"][-1]),
+                       float(hist["feasible_fraction"][-1]), hist["best"][-1])  # fmt: skip
+            return stop_after is not None and stop_after <= rec.generation < G
+
+        # A signal during a chunk is held until the chunk is committed, then ends the run at
+        # this safe point (a second one ends it at once). Raised from inside the chunk's many
+        # compiled calls instead, an interrupt could be lost in JAX's dispatch.
+        nsga2_loop(
+            rec.state, k_run, fn, lower, upper, settings.nsga2, G - rec.generation,
+            rec.ref_point, chunk=rec.chunk, separate_fn=True, after_chunk=refine_chunk,
+            callback=commit, guard=lambda: interrupts_deferred(second_interrupts=True),
+        )  # fmt: skip
+        if rec.generation < G:  # --stop-after
+            save_checkpoint(out, settings, rec)
+            rec.status = "stopped"
+            return rec
         bar.close()
         bar = None
         if settings.algo == "nsga2+refine" and not rec.refined and settings.refine.steps > 0:

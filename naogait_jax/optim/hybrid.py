@@ -3,9 +3,9 @@
 Every ``grad_every`` NSGA-II generations the current first front (its ``n_refine`` best-crowded
 members) is polished by ``grad_steps`` steps of :func:`naogait_jax.optim.refine.refine`, written
 back into the population in place of the originals, and the population is re-ranked (constrained
-non-dominated sort and crowding distance, as NSGA-II's survival does). The whole loop is one
-jit-compiled program: a ``lax.scan`` over outer iterations, each an :func:`~naogait_jax.optim.nsga2.
-nsga2_run` of ``grad_every`` generations followed by the refinement; generations left over
+non-dominated sort and crowding distance, as NSGA-II's survival does). It runs on NSGA-II's
+driver, :func:`~naogait_jax.optim.nsga2.nsga2_loop`: chunks of ``grad_every`` generations, each
+followed by the refinement (:data:`refine_front_jit`, one compiled program); generations left over
 (``generations % grad_every``) run at the end without refinement.
 
 The GA generations use exactly NSGA-II's keys (``fold_in(run_key, generation)``), so with
@@ -35,14 +35,20 @@ import optax
 
 from naogait_jax import xla_options
 from naogait_jax.optim import nsga2_ops as ops
-from naogait_jax.optim.hypervolume import default_ref_point, hypervolume_jax
-from naogait_jax.optim.nsga2 import NSGA2Config, NSGA2State, finalize_history, nsga2_init, nsga2_run
+from naogait_jax.optim.hypervolume import default_ref_point, hypervolume_host
+from naogait_jax.optim.nsga2 import (
+    Chunk,
+    NSGA2Config,
+    NSGA2State,
+    finalize_history,
+    nsga2_init,
+    nsga2_loop,
+    nsga2_run,
+)
 from naogait_jax.optim.refine import refine
 from naogait_jax.optim.types import BatchFn
 
 OneFn = Callable[[jax.Array], tuple[jax.Array, jax.Array]]
-
-_HV_JAX_MAX_POP_3D = 1024  # as nsga2: (N, N) temporaries of the 3-D JAX hypervolume
 
 
 class HybridResult(NamedTuple):
@@ -90,12 +96,6 @@ def one_from_batch(fn_batch: BatchFn) -> OneFn:
         return F[0], v[0]
 
     return fn_one
-
-
-def _hv(F, v, ref_point, use_hv: bool):
-    if not use_hv:
-        return jnp.asarray(jnp.nan, F.dtype)
-    return hypervolume_jax(F, ref_point, v <= 0)
 
 
 def refine_front(
@@ -164,86 +164,14 @@ def refine_front(
     return new, metrics
 
 
-def _refine_front(state, fn_one, lower, upper, ref_point, learning_rate, penalty, *, use_hv, **kw):
-    """:func:`refine_front` plus the hypervolume before and after (the hybrid's record)."""
-    new, metrics = refine_front(state, fn_one, lower, upper, learning_rate, penalty, **kw)
-    metrics["generation"] = state.generation
-    metrics["hypervolume_before"] = _hv(state.F, state.violation, ref_point, use_hv)
-    metrics["hypervolume_after"] = _hv(new.F, new.violation, ref_point, use_hv)
-    return new, metrics
-
-
-@xla_options.jit(
+refine_front_jit = xla_options.jit(
+    refine_front,
     static_argnames=(
-        "fn_batch",
-        "fn_one",
-        "config",
-        "n_outer",
-        "grad_every",
-        "rem",
-        "grad_steps",
-        "n_refine",
-        "optimizer",
-        "eps",
-        "temperature",
-        "use_hv",
+        "fn_one", "config", "grad_steps", "n_refine", "optimizer", "eps", "temperature"
     ),
-)
-def _hybrid_loop(
-    state: NSGA2State,
-    key: jax.Array,
-    lower,
-    upper,
-    ref_point,
-    learning_rate,
-    penalty,
-    *,
-    fn_batch: BatchFn,
-    fn_one: OneFn,
-    config: NSGA2Config,
-    n_outer: int,
-    grad_every: int,
-    rem: int,
-    grad_steps: int,
-    n_refine: int,
-    optimizer,
-    eps: float,
-    temperature: float,
-    use_hv: bool,
-):
-    refine_kw = dict(
-        config=config,
-        grad_steps=grad_steps,
-        n_refine=n_refine,
-        optimizer=optimizer,
-        eps=eps,
-        temperature=temperature,
-        use_hv=use_hv,
-    )
-
-    def outer(state, _):
-        state, ga = nsga2_run(state, key, fn_batch, lower, upper, config, grad_every, ref_point)
-        if grad_steps > 0:
-            state, rm = _refine_front(
-                state, fn_one, lower, upper, ref_point, learning_rate, penalty, **refine_kw
-            )
-        else:  # plain NSGA-II (bitwise): nothing is re-evaluated or re-ranked
-            zero = jnp.int32(0)
-            hv = _hv(state.F, state.violation, ref_point, use_hv)
-            rm = {
-                "generation": state.generation,
-                "n_refined": zero,
-                "hypervolume_before": hv,
-                "hypervolume_after": hv,
-                "mean_improvement": jnp.zeros((), state.X.dtype),
-                "fn_evals": zero,
-                "grad_evals": zero,
-            }
-        return state, (ga, rm)
-
-    state, (ga, rm) = jax.lax.scan(outer, state, None, length=n_outer)
-    state, ga_rem = nsga2_run(state, key, fn_batch, lower, upper, config, rem, ref_point)
-    return state, ga, rm, ga_rem
+)  # fmt: skip
+"""`refine_front` compiled (the learning rate and penalty traced): the hybrid's refinement and
+the command line's (`--algo hybrid`, `nsga2+refine`)."""
 
 
 def hybrid(
@@ -311,40 +239,45 @@ def hybrid(
         ref_np = np.asarray(ref_point, np.float64)
         if ref_np.shape != (m,) or not np.all(np.isfinite(ref_np)):
             raise ValueError(f"ref_point must be a finite ({m},) vector, got {ref_np}")
-    use_hv = m == 2 or (m == 3 and pop_size <= _HV_JAX_MAX_POP_3D)
+    lo, up = jnp.asarray(lower, dt), jnp.asarray(upper, dt)
+    lr, pen = jnp.asarray(learning_rate, dt), jnp.asarray(penalty, dt)
+    hv = lambda s: hypervolume_host(np.asarray(s.F), ref_np, violation=np.asarray(s.violation))
 
-    n_outer, rem = divmod(generations, grad_every)
-    state, ga, rm, ga_rem = _hybrid_loop(
-        state,
-        k_run,
-        jnp.asarray(lower, dt),
-        jnp.asarray(upper, dt),
-        jnp.asarray(ref_np, dt),
-        jnp.asarray(learning_rate, dt),
-        jnp.asarray(penalty, dt),
-        fn_batch=fn_batch,
-        fn_one=fn_one,
-        config=nsga2_config,
-        n_outer=n_outer,
-        grad_every=grad_every,
-        rem=rem,
-        grad_steps=grad_steps,
-        n_refine=n_refine,
-        optimizer=optimizer,
-        eps=float(eps),
-        temperature=float(temperature),
-        use_hv=use_hv,
-    )
+    def refine_chunk(s: NSGA2State, n: int):
+        if n < grad_every:  # the generations left over run without refinement
+            return s, None
+        if grad_steps == 0:  # plain NSGA-II (bitwise): nothing is re-evaluated or re-ranked
+            zero = {"n_refined": 0, "mean_improvement": 0.0, "fn_evals": 0, "grad_evals": 0}
+            return s, zero
+        return refine_front_jit(
+            s, fn_one, lo, up, lr, pen, config=nsga2_config, grad_steps=grad_steps,
+            n_refine=n_refine, optimizer=optimizer, eps=float(eps),
+            temperature=float(temperature),
+        )  # fmt: skip
 
-    # GA metrics: (n_outer, grad_every, ...) -> (n_outer * grad_every, ...), then the remainder.
-    ga = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), ga)
-    ga = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), ga, ga_rem)
-    history = finalize_history(ga, ref_np)
+    pieces, rm = [], []
+
+    def record(c: Chunk) -> None:
+        pieces.append(c.history)
+        if c.extra is not None:
+            row = {k: np.asarray(v) for k, v in c.extra.items()}
+            row.update(generation=int(c.state.generation), hypervolume_before=hv(c.before),
+                       hypervolume_after=hv(c.state))  # fmt: skip
+            rm.append(row)
+
+    if generations == 0:
+        pieces.append(finalize_history(nsga2_run(state, k_run, fn_batch, lo, up, nsga2_config,
+                                                 0, ref_np)[1], ref_np))  # fmt: skip
+    state = nsga2_loop(state, k_run, fn_batch, lo, up, nsga2_config, generations, ref_np,
+                       chunk=grad_every, after_chunk=refine_chunk, callback=record)  # fmt: skip
+    history = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
     history["n_evals_ga"] = history.pop("n_evals")
+    n_outer = len(rm)
+    rm_col = lambda k, dtype: np.asarray([r[k] for r in rm], dtype)
 
     # Cumulative refinement counts, attributed to the GA generations after each refinement.
-    rf = np.cumsum(np.asarray(rm["fn_evals"], np.int64))
-    rg = np.cumsum(np.asarray(rm["grad_evals"], np.int64))
+    rf = np.cumsum(rm_col("fn_evals", np.int64))
+    rg = np.cumsum(rm_col("grad_evals", np.int64))
     block = np.arange(generations) // grad_every  # refinements done before generation g: block
     before_fn = np.concatenate([[0], rf])[np.minimum(block, n_outer)]
     before_grad = np.concatenate([[0], rg])[np.minimum(block, n_outer)]
@@ -356,11 +289,11 @@ def hybrid(
         np.arange(n_outer) + 1
     )
     refine_history = {
-        "generation": np.asarray(rm["generation"]),
-        "n_refined": np.asarray(rm["n_refined"]),
-        "hypervolume_before": np.asarray(rm["hypervolume_before"], np.float64),
-        "hypervolume_after": np.asarray(rm["hypervolume_after"], np.float64),
-        "mean_improvement": np.asarray(rm["mean_improvement"]),
+        "generation": rm_col("generation", np.int32),
+        "n_refined": rm_col("n_refined", np.int32),
+        "hypervolume_before": rm_col("hypervolume_before", np.float64),
+        "hypervolume_after": rm_col("hypervolume_after", np.float64),
+        "mean_improvement": rm_col("mean_improvement", np.float64),
         "n_evals_fn": ga_at_refine + rf,
         "n_evals_grad": rg,
     }

@@ -50,10 +50,12 @@ The history holds generations 1..G (the state after each step), not the initial 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
+import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -435,6 +437,65 @@ def finalize_history(
     return out
 
 
+class Chunk(NamedTuple):
+    """What :func:`nsga2_loop` hands its callback after each chunk of generations."""
+
+    state: NSGA2State  # after the chunk (and ``after_chunk``'s change of it)
+    history: dict[str, np.ndarray]  # the chunk's generations (:func:`finalize_history`)
+    extra: Any  # what ``after_chunk`` returned beside the state (None without one)
+    before: NSGA2State  # after the chunk's generations, before ``after_chunk``
+    seconds: float  # wall time of the chunk, ``after_chunk`` included [s]
+
+
+def nsga2_loop(
+    state: NSGA2State,
+    key: jax.Array,
+    fn: BatchFn,
+    lower: jax.Array,
+    upper: jax.Array,
+    config: NSGA2Config,
+    generations: int,
+    ref_point: np.ndarray | None,
+    *,
+    chunk: int,
+    separate_fn: bool = False,
+    after_chunk: Callable[[NSGA2State, int], tuple[NSGA2State, Any]] | None = None,
+    callback: Callable[[Chunk], bool | None] | None = None,
+    guard: Callable[[], contextlib.AbstractContextManager] = contextlib.nullcontext,
+) -> NSGA2State:
+    """The NSGA-II driver: ``generations`` more generations from ``state``, ``chunk`` at a time.
+
+    Every chunk is one :func:`nsga2_run` (``separate_fn`` as there), then, if given,
+    ``after_chunk(state, n)`` (n: the chunk's generations) may change the state (the hybrid's
+    refinement of the first front) and return ``(state, extra)``; then ``callback(Chunk)``
+    (progress, history, checkpoints) may return True to stop. Each chunk runs inside
+    ``guard()`` (the command line defers Ctrl-C there, so that a chunk is committed whole).
+    ``nsga2``, ``hybrid`` and the command line's run all run on it; chunking does not change
+    the numbers. Returns the final state.
+    """
+    if not (isinstance(chunk, int) and chunk >= 1):
+        raise ValueError(f"chunk must be an int >= 1, got {chunk!r}")
+    done = 0
+    while done < generations:
+        with guard():
+            n = min(chunk, generations - done)
+            t0 = time.perf_counter()
+            new, metrics = nsga2_run(
+                state, key, fn, lower, upper, config, n, ref_point, separate_fn
+            )
+            history = finalize_history(metrics, ref_point)  # waits for the chunk
+            before, extra = new, None
+            if after_chunk is not None:
+                new, extra = after_chunk(new, n)
+            jax.block_until_ready(new)
+            state, done = new, done + n
+            c = Chunk(state, history, extra, before, time.perf_counter() - t0)
+            stop = callback is not None and callback(c)
+        if stop:
+            break
+    return state
+
+
 def nsga2(
     fn: BatchFn,
     lower: jax.Array,
@@ -490,18 +551,20 @@ def nsga2(
         F0, v0 = shd.to_host((state.F, state.violation))
         ref_np = default_ref_point(F0, v0)
 
-    chunk = generations if callback is None else min(callback_every, max(generations, 1))
+    # Without a callback the whole run is one chunk, one compiled scan.
+    chunk = max(generations, 1) if callback is None else callback_every
     pieces: list[dict[str, np.ndarray]] = []
-    done = 0
-    while done < generations or (generations == 0 and not pieces):
-        n = min(chunk, generations - done)
-        state, metrics = nsga2_run(state, k_run, fn, lower, upper, config, n, ref_np)
-        pieces.append(finalize_history(metrics, ref_np))
-        done += n
-        if callback is not None and n > 0 and callback(state, pieces[-1]):
-            break
-        if n == 0:
-            break
+    if generations == 0:  # an empty history of the right keys and shapes
+        pieces.append(finalize_history(nsga2_run(state, k_run, fn, lower, upper, config, 0,
+                                                 ref_np)[1], ref_np))  # fmt: skip
+
+    def record(c: Chunk) -> bool | None:
+        pieces.append(c.history)
+        return callback is not None and callback(c.state, c.history)
+
+    state = nsga2_loop(
+        state, k_run, fn, lower, upper, config, generations, ref_np, chunk=chunk, callback=record
+    )
     history = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
 
     mask = (state.violation <= 0) & (state.rank == 0)
@@ -526,6 +589,7 @@ __all__ = [
     "PRESETS",
     "SEED_PRESET",
     "BatchFn",
+    "Chunk",
     "NSGA2Config",
     "NSGA2Result",
     "NSGA2State",
@@ -533,6 +597,7 @@ __all__ = [
     "finalize_history",
     "nsga2",
     "nsga2_init",
+    "nsga2_loop",
     "nsga2_run",
     "nsga2_step",
 ]
