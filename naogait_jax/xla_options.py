@@ -30,7 +30,6 @@ import warnings
 
 import jax
 import numpy as np
-from jax._src import core as _core  # trace_state_clean: no public API says it; in jax since 0.4
 
 # "" enables no YNN fusion type (a comma-separated list of types; see XLA's DebugOptions).
 COMPILER_OPTIONS: dict[str, str | bool] = {
@@ -56,16 +55,17 @@ def compiler_options() -> dict[str, str | bool]:
     return dict(COMPILER_OPTIONS)
 
 
-def _top_level() -> bool:
-    """Whether no JAX trace is active (a call here is the outermost jit of its program)."""
-    return _core.trace_state_clean()
+def _traced(args, kwargs) -> bool:
+    """Whether a call's arguments are traced (the call sits inside another jit, vmap or grad)."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs)))
 
 
 class _Jit:
     """``jax.jit(fn, **kwargs)`` that compiles with compiler_options() when it is top-level.
 
     JAX refuses compiler options on a jit nested in another trace, so a call inside one
-    (another jit, ``lax.map``, and also a top-level ``vmap`` or ``grad``) uses the plain jit:
+    (another jit, ``lax.map``, and also a top-level ``vmap`` or ``grad``: seen as traced
+    arguments, or as JAX's refusal where none is traced) uses the plain jit:
     one compiled program still, inlined into the outer one and compiled with its options, or
     with XLA's defaults under a top-level ``vmap``/``grad``. The optioned jit is made at its
     first use because checking the options starts JAX's backend, which must not happen at
@@ -98,7 +98,14 @@ class _Jit:
         return self._optioned_jit
 
     def __call__(self, *args, **kwargs):
-        return (self._optioned() if _top_level() else self._plain)(*args, **kwargs)
+        if _traced(args, kwargs):
+            return self._plain(*args, **kwargs)
+        try:
+            return self._optioned()(*args, **kwargs)
+        except ValueError as e:  # untraced arguments, but inside another trace all the same
+            if "top-level" not in str(e):
+                raise
+            return self._plain(*args, **kwargs)
 
     def __get__(self, obj, objtype=None):  # as a method it binds, like jax.jit's functions
         return self if obj is None else functools.partial(self, obj)

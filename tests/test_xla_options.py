@@ -86,6 +86,8 @@ def test_nested_in_other_traces() -> None:
     np.testing.assert_allclose(g, np.sin(X) + X * np.cos(X), rtol=1e-4, atol=1e-6)
     static = xla_options.jit(lambda x, n: x * n, static_argnames=("n",))
     assert float(jax.jit(lambda x: static(x, n=3))(2.0)) == 6.0
+    # Inside a trace with none of its own arguments traced: JAX's refusal picks the plain jit.
+    assert float(jax.jit(lambda x: x + static(np.float32(2.0), n=3))(1.0)) == 7.0
 
 
 def test_evaluate_inside_a_users_jit() -> None:

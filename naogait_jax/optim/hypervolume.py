@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from naogait_jax.optim.pareto import nondominated_mask
+
 
 def _moocore():
     try:
@@ -112,14 +114,6 @@ def hypervolume_jax(F: jax.Array, ref: jax.Array, mask: jax.Array | None = None)
     raise ValueError(f"hypervolume_jax supports 2 or 3 objectives, got {m}; use hypervolume_host")
 
 
-def nondominated_mask_np(F: np.ndarray) -> np.ndarray:
-    """(N,) bool: rows of ``F (N, m)`` not Pareto-dominated by another row (duplicates kept)."""
-    F = np.asarray(F, dtype=np.float64)
-    if F.shape[0] == 0:
-        return np.zeros(0, bool)
-    return np.asarray(_moocore().is_nondominated(F, keep_weakly=True), dtype=bool)
-
-
 def hypervolume_host(
     F: np.ndarray,
     ref: np.ndarray,
@@ -149,7 +143,7 @@ def hypervolume_host(
     P = F[keep]
     if P.shape[0] == 0:
         return 0.0
-    P = P[nondominated_mask_np(P)]
+    P = P[nondominated_mask(P)]
     return float(_moocore().hypervolume(P, ref=ref))
 
 

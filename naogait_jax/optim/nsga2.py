@@ -306,16 +306,8 @@ def nsga2_init(
         F, v = _evaluate_jit(fn, X, sharding)
         args = (pop_size, config.sort_unroll, config.sort_rows_per_pass, sharding)
         return _init_sort_jit(X, F, v, *args)
-    return _init_jit(
-        key,
-        fn,
-        lower,
-        upper,
-        pop_size,
-        config.sort_unroll,
-        config.sort_rows_per_pass,
-        sharding,
-    )
+    args = (pop_size, config.sort_unroll, config.sort_rows_per_pass, sharding)
+    return _init_jit(key, fn, lower, upper, *args)
 
 
 def _sharding_for(devices: shd.DevicesLike, pop_size: int):
@@ -404,16 +396,9 @@ def nsga2_run(
                 f"ref_point must have shape {state.F.shape[1:]}, got {ref_point.shape}"
             )
     run = _run_separate if separate_fn else _run_jit
+    lower, upper = jnp.asarray(lower, dt), jnp.asarray(upper, dt)
     return run(
-        state,
-        key,
-        fn,
-        jnp.asarray(lower, dt),
-        jnp.asarray(upper, dt),
-        config,
-        generations,
-        ref_point,
-        shd.sharding_of(state.X),
+        state, key, fn, lower, upper, config, generations, ref_point, shd.sharding_of(state.X)
     )
 
 

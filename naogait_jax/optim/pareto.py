@@ -54,19 +54,19 @@ def nondominated_mask(F: np.ndarray, violation: np.ndarray | None = None) -> np.
     """(N,) bool: feasible rows of ``F (N, m)`` that no other feasible row dominates.
 
     Rows with non-finite objectives, or with ``violation > 0`` (or NaN) when ``violation (N,)``
-    is given, are never in the mask. Duplicated rows are all kept. ``O(N**2 m)``.
+    is given, are never in the mask. Duplicated rows are all kept (moocore's
+    ``is_nondominated``, weakly).
     """
+    import moocore  # noqa: PLC0415 - the library's import does not need it
+
     F = np.asarray(F, dtype=np.float64)
     ok = np.all(np.isfinite(F), axis=1)
     if violation is not None:
         ok &= np.asarray(violation, dtype=np.float64) <= 0.0
     idx = np.flatnonzero(ok)
-    P = F[idx]
-    le = np.all(P[:, None, :] <= P[None, :, :], axis=2)  # le[i, j]: i <= j everywhere
-    lt = np.any(P[:, None, :] < P[None, :, :], axis=2)
-    dominated = np.any(le & lt, axis=0)  # column j dominated by some row i
     mask = np.zeros(F.shape[0], dtype=bool)
-    mask[idx[~dominated]] = True
+    if len(idx):
+        mask[idx[np.asarray(moocore.is_nondominated(F[idx], keep_weakly=True), bool)]] = True
     return mask
 
 

@@ -15,8 +15,8 @@ from naogait_jax.optim.hypervolume import (
     hypervolume_history_host,
     hypervolume_host,
     hypervolume_jax,
-    nondominated_mask_np,
 )
+from naogait_jax.optim.pareto import nondominated_mask
 
 HV_RTOL_F32 = 2e-6  # float32 JAX vs float64 moocore: a few ulps of the summed slabs
 HV_ATOL = 1e-7  # absolute slack for volumes near 0
@@ -122,7 +122,7 @@ def test_host_any_dimension_and_history() -> None:
 
 def test_nondominated_mask() -> None:
     F = np.array([[0.0, 1.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-    assert nondominated_mask_np(F).tolist() == [True, True, False, True]
+    assert nondominated_mask(F).tolist() == [True, True, False, True]
 
 
 def test_default_ref_point() -> None:
