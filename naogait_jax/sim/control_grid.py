@@ -77,6 +77,7 @@ class _Reference(NamedTuple):
 
     t: np.ndarray  # (K+1,)
     q: np.ndarray  # (N, K+1, 12) planned joint angles (clipped to the ranges)
+    qd: np.ndarray  # (N, K+1, 12) planned joint velocities [rad/s] (0 where not finite)
     ctrl: np.ndarray  # (N, K+1, 12) the servo commands (`servo.commands`, clipped to ctrlrange)
     hip: np.ndarray  # (N, K+1, 3)
     sole: np.ndarray  # (N, K+1, 2, 2) planned left, right sole centres xy
@@ -117,12 +118,14 @@ def _reference(
     # The servos' load is fed forward with the gains the model file gives them (what the
     # commands assume), whatever kp_scale makes of the simulated servos.
     finite_plan = lambda a: np.where(np.isfinite(a), a, 0.0)
-    ctrl = servo.commands(q, finite_plan(qd), finite_plan(tau), controller)
+    qd = finite_plan(qd)
+    ctrl = servo.commands(q, qd, finite_plan(tau), controller)
     ctrl = np.clip(ctrl, lo, hi)
     T = np.maximum(np.asarray(p.T, float), 0.05)
     return _Reference(
         t=t,
         q=q,
+        qd=qd,
         ctrl=ctrl,
         hip=hip,
         sole=ankles[..., :2] + _SOLE_OFFSET,

@@ -143,8 +143,8 @@ def _mjx_fn(
 ):
     """jit(vmap(one-gait rollout)) for this model (compiled once per batch shape).
 
-    balance: gains of the torso-attitude feedback added to each tick's commands (None: open
-    loop), as the native backend's `_closed_loop`.
+    balance: gains of the feedback added to each tick's commands (None: open loop), as the
+    native backend's `_closed_loop`.
 
     impl: MJX's implementation, "jax" (MJX's own JAX code) or "warp" (MuJoCo Warp's kernels,
     called from JAX; float32, its buffers sized for the batch at trace time).
@@ -167,7 +167,7 @@ def _mjx_fn(
     def to_ctrl(u12: jnp.ndarray) -> jnp.ndarray:
         return jnp.zeros(m.nu, u12.dtype).at[act].set(u12)
 
-    def one(qpos0: jnp.ndarray, ctrl: jnp.ndarray, steady: jnp.ndarray, n: int):
+    def one(qpos0, ctrl, steady, q_plan, qd_plan, n: int):
         d = mjx_data(m, mx, n)
         dtype = d.qpos.dtype
         d = d.replace(qpos=qpos0.astype(dtype))  # time 0, at rest
@@ -192,13 +192,15 @@ def _mjx_fn(
             )
             return (d, acc, u0, u1), None
 
-        def tick(carry, u01):
-            d, acc = carry
+        def tick(carry, xs):
+            d, acc, scale = carry
+            u01, q, qd = xs[:2], xs[2], xs[3]
             if balance is not None:
                 r, v = lay.root, lay.root_dof
-                off = servo.balance_offsets(
-                    jnp, d.qpos[r + 3 : r + 7], d.qvel[v + 3 : v + 6], balance
-                )
+                err = q - d.qpos[lay.qpos_joints], qd - d.qvel[lay.dof_joints]
+                att = d.qpos[r + 3 : r + 7], d.qvel[v + 3 : v + 6]
+                ff = u01[0] - q  # this tick's fed-forward lag
+                off, scale = servo.feedback_step(jnp, scale, *att, *err, ff, balance, nsub * lay.dt)
                 u01 = tuple(u + off.astype(u.dtype) for u in u01)
             (d, acc, _, _), _ = jax.lax.scan(
                 substep,
@@ -206,15 +208,16 @@ def _mjx_fn(
                 jnp.asarray(frac, dtype),
                 unroll=nsub if address_keyed else 1,
             )
-            return (d, acc), _observe(jnp, d.qpos, d.sensordata, lay, with_qpos)
+            return (d, acc, scale), _observe(jnp, d.qpos, d.sensordata, lay, with_qpos)
 
         ctrl = ctrl.astype(dtype)
-        (_, acc), obs = jax.lax.scan(tick, (d, acc0), (ctrl[:-1], ctrl[1:]))
+        xs = (ctrl[:-1], ctrl[1:], q_plan[:-1].astype(dtype), qd_plan[:-1].astype(dtype))
+        (_, acc, _), obs = jax.lax.scan(tick, (d, acc0, jnp.ones(1, dtype)), xs)
         return obs, acc
 
-    def batch(qpos0: jnp.ndarray, ctrl: jnp.ndarray, steady: jnp.ndarray):
+    def batch(qpos0, ctrl, steady, q_plan, qd_plan):
         one_n = functools.partial(one, n=qpos0.shape[0])
-        return jax.vmap(one_n)(qpos0, ctrl, steady)
+        return jax.vmap(one_n)(qpos0, ctrl, steady, q_plan, qd_plan)
 
     options = {"xla_gpu_graph_min_graph_size": 1} if xla_graphs else None
     return jax.jit(batch, compiler_options=options)
@@ -232,11 +235,15 @@ def _mjx_rollout(
     impl: str = "jax",
     graph_mode: str | None = None,
     balance: servo.BalanceGains | None = None,
+    plan: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[dict, dict]:
+    """The MJX (or Warp) rollout of `_native_rollout`'s arguments (plan: the planned joint
+    angles and velocities the feedback tracks, each (N, K+1, 12))."""
     x64 = jax.config.jax_enable_x64 and impl == "jax"  # Warp computes in float32 only
     dtype = jnp.float64 if x64 else jnp.float32
     fn = _mjx_fn(m, nsub, linear, with_qpos, impl, graph_mode, balance)
-    args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady))
+    q, qd = plan if plan is not None else (np.zeros_like(ctrl),) * 2
+    args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady, q, qd))
     if sharding is not None:
         # Each device rolls out its own gaits (the vmapped rollout partitions along the batch).
         args = shd.shard_population(args, sharding)

@@ -28,12 +28,14 @@ def _native_rollout(
     nthread: int,
     with_qpos: bool = False,
     balance: servo.BalanceGains | None = None,
+    plan: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[dict, dict]:
     """Roll out N gaits with mujoco.rollout from rest at qpos0 (N, nq).
 
     ctrl (N, K+1, 12) reference at the ticks; steady (N, 2) energy window [s]; balance: the
-    torso-attitude feedback's gains (None: open loop). Returns (observations (N, K, ...) at the
-    end of every tick, accumulators (N, ...)).
+    feedback's gains (None: open loop); plan: the planned joint angles and velocities (each
+    (N, K+1, 12)) the feedback tracks. Returns (observations (N, K, ...) at the end of every
+    tick, accumulators (N, ...)).
     """
     from mujoco import rollout as mjr
 
@@ -65,7 +67,8 @@ def _native_rollout(
             if balance is None:  # open loop: the whole walk in one call
                 state, sens = pool.rollout(m, datas, state0, cmd)
             else:
-                state, sens = _closed_loop(pool, m, datas, state0, cmd, nsub, balance, lay)
+                ref = (plan[0][a:b], plan[1][a:b])
+                state, sens = _closed_loop(pool, m, datas, state0, cmd, nsub, balance, lay, ref)
             qpos = state[..., 1 : 1 + m.nq]
             qvel = state[..., 1 + m.nq : 1 + m.nq + m.nv]
             qvel0 = state0[:, None, 1 + m.nq : 1 + m.nq + m.nv]
@@ -86,22 +89,27 @@ def _native_rollout(
     return cat(obs_parts), cat(acc_parts)
 
 
-def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout):
-    """mujoco.rollout tick by tick: before each control tick the balance feedback reads the
-    torso's attitude and rate off the state and moves that tick's commands. state0 (c, nstate),
-    cmd (c, S, nu) the open-loop commands; returns (state (c, S, nstate), sens (c, S, ns))."""
+def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, plan):
+    """mujoco.rollout tick by tick: before each control tick the feedback reads the torso's
+    attitude and rate and the joints' angles and velocities off the state and moves that
+    tick's commands. state0 (c, nstate), cmd (c, S, nu) the open-loop commands, plan (q, qd)
+    each (c, K+1, 12) at the ticks; returns (state (c, S, nstate), sens (c, S, ns))."""
     c, n_step, _ = cmd.shape
     act = nm.actuator_indices(m)
     q0 = 1 + lay.root + 3  # the quaternion in the state vector (after time)
     w0 = 1 + m.nq + lay.root_dof + 3  # the angular velocity
+    qj, vj = 1 + lay.qpos_joints, 1 + m.nq + lay.dof_joints  # the joints' angles, velocities
     state = np.empty((c, n_step, state0.shape[1]))
     sens = np.empty((c, n_step, m.nsensordata))
-    s = state0
+    s, scale = state0, np.ones((c, 1))
     for k in range(0, n_step, nsub):
         u = cmd[:, k : k + nsub].copy()
-        u[..., act] += servo.balance_offsets(np, s[:, q0 : q0 + 4], s[:, w0 : w0 + 3], gains)[
-            :, None
-        ]
+        q_plan, qd_plan = plan[0][:, k // nsub], plan[1][:, k // nsub]
+        att = s[:, q0 : q0 + 4], s[:, w0 : w0 + 3]
+        err = q_plan - s[:, qj], qd_plan - s[:, vj]
+        ff = cmd[:, k, act] - q_plan  # this tick's fed-forward lag
+        off, scale = servo.feedback_step(np, scale, *att, *err, ff, gains, nsub * lay.dt)
+        u[..., act] += off[:, None]
         state[:, k : k + nsub], sens[:, k : k + nsub] = pool.rollout(m, datas, s, u)
         s = state[:, k + nsub - 1]
     return state, sens

@@ -236,8 +236,9 @@ def simulate(
     linear = interpolation == "linear"
     if backend == "native":
         obs, acc = _native_rollout(
-            m, qpos0, ref.ctrl, nsub, linear, ref.steady, nthread, record_qpos, balance
-        )
+            m, qpos0, ref.ctrl, nsub, linear, ref.steady, nthread, record_qpos, balance,
+            (ref.q, ref.qd),
+        )  # fmt: skip
     else:
         impl = "warp" if backend == "warp" else "jax"
         obs, acc = _mjx_rollout(
@@ -252,6 +253,7 @@ def simulate(
             impl,
             warp_graph_mode,
             balance,
+            (ref.q, ref.qd),
         )
     obs0 = _initial_obs(m, qpos0, ref.ctrl[:, 0], record_qpos)
     obs = {k: np.concatenate([obs0[k][:, None], v], axis=1) for k, v in obs.items()}

@@ -77,13 +77,29 @@ def commands(
 
 
 class BalanceGains(NamedTuple):
-    """Torso-attitude feedback of `controller="feedforward+balance"` (NAO walking engines' gyro
-    balancing): every 10 ms control tick, the commands of the ankle and hip pitch and roll
-    joints of both legs are moved by gain * tilt + rate_gain * tilt rate, the torso's tilt
-    [rad] and rate [rad/s] measured about the world-fixed forward (roll) and lateral (pitch)
-    axes (the IMU's angle and gyro). Units: rad/rad and rad/(rad/s); positive gains push the
-    torso back upright. The defaults were chosen on the sensitivity table (docs/results.md):
-    hip roll feedback did not help there, so it is off."""
+    """The feedback of `controller="feedforward+balance"`, every 10 ms control tick.
+
+    Torso attitude (NAO walking engines' gyro balancing): the commands of the ankle and hip
+    pitch and roll joints of both legs are moved by gain * tilt + rate_gain * tilt rate, the
+    torso's tilt [rad] and rate [rad/s] measured about the world-fixed forward (roll) and
+    lateral (pitch) axes (the IMU's angle and gyro). Positive gains push the torso back
+    upright.
+
+    Joint tracking (`leg_pitch`): the hip, knee and ankle pitch commands of both legs are moved
+    by gain * (q_plan - q) + rate_gain * (qd_plan - qd), from the joint encoders: a servo
+    softer or stiffer than the feed-forward assumes (a real NAO's gains are not the model's)
+    lags or leads its plan, and this takes up the part of that error the feed-forward leaves.
+
+    Adaptive feed-forward (`feedforward_rate` [1/s]): the fed-forward lag u = q_cmd - q_plan
+    of all 12 joints is scaled by s (one number a gait, from 1), and s adapts towards the scale
+    at which the joints track their plan, a normalised least-mean-squares step every tick:
+    s += rate * dt * sum(e u) / (sum(u^2) + FF_EPS), e = q_plan - q, within FF_SCALE_RANGE.
+    A servo 30% softer than assumed needs 1/0.7 of the lag; s finds it in a few steps
+    (docs/simulation.md).
+
+    Units: rad/rad and rad/(rad/s). The defaults were chosen on the sensitivity table
+    (docs/results.md): hip roll feedback did not help there, so it is off, and joint tracking
+    on the roll joints too cost walks there, so it is on the pitch joints only."""
 
     ankle_pitch: float = 0.3
     ankle_pitch_rate: float = 0.03
@@ -93,6 +109,13 @@ class BalanceGains(NamedTuple):
     hip_pitch_rate: float = 0.03
     hip_roll: float = 0.0
     hip_roll_rate: float = 0.0
+    leg_pitch: float = 0.5
+    leg_pitch_rate: float = 0.02
+    feedforward_rate: float = 5.0
+
+
+FF_EPS = 1e-4  # [rad^2] keeps the adaptation's step finite where the plan feeds nothing forward
+FF_SCALE_RANGE = (0.2, 3.0)  # the adaptive feed-forward's scale stays within these
 
 
 # The joints the balance feedback moves, by (gain field, tilt axis). One sign rights the torso on
@@ -106,10 +129,15 @@ _BALANCE_JOINTS = {
 }
 
 
-def balance_offsets(xp, quat, angvel, gains: BalanceGains):
-    """(..., 12) [rad] command offsets from the torso's attitude: quat (..., 4) (w, x, y, z)
-    torso orientation in the world, angvel (..., 3) [rad/s] its angular velocity in the torso
-    frame (MuJoCo's free-joint qvel). xp: numpy or jax.numpy."""
+_LEG_PITCH = [2, 3, 4, 8, 9, 10]  # hip, knee and ankle pitch of both legs (JOINTS indices)
+
+
+def balance_offsets(xp, quat, angvel, gains: BalanceGains, q_err=None, qd_err=None):
+    """(..., 12) [rad] command offsets from the torso's attitude and the joints' tracking:
+    quat (..., 4) (w, x, y, z) torso orientation in the world, angvel (..., 3) [rad/s] its
+    angular velocity in the torso frame (MuJoCo's free-joint qvel); q_err, qd_err (..., 12)
+    [rad, rad/s] planned minus measured joint angles and velocities (None: no joint tracking).
+    xp: numpy or jax.numpy."""
     w, x, y, z = (quat[..., i] for i in range(4))
     # Tilt of the torso's z axis towards world +x (pitch) and +y (-roll), small-angle exact
     # enough at the few degrees a walk shows; rates from the gyro (torso frame ~ world frame).
@@ -126,4 +154,25 @@ def balance_offsets(xp, quat, angvel, gains: BalanceGains):
         on[joints] = 1.0
         gain, rate_gain = getattr(gains, name), getattr(gains, f"{name}_rate")
         out = out + xp.asarray(on, angle.dtype) * (gain * angle + rate_gain * rate)[..., None]
+    if q_err is not None:
+        on = np.zeros(12)
+        on[_LEG_PITCH] = 1.0
+        track = gains.leg_pitch * q_err + gains.leg_pitch_rate * qd_err
+        out = out + xp.asarray(on, q_err.dtype) * track
     return out
+
+
+def feedback_step(xp, scale, quat, angvel, q_err, qd_err, ff, gains: BalanceGains, dt: float):
+    """One control tick of `controller="feedforward+balance"`: (command offsets (..., 12)
+    [rad], the adapted feed-forward scale (..., 1)).
+
+    scale (..., 1) the scale so far (1 at the start); quat, angvel the torso's attitude and
+    rate (`balance_offsets`); q_err, qd_err (..., 12) planned minus measured joint angles and
+    velocities; ff (..., 12) [rad] this tick's fed-forward lag (command minus planned angle);
+    dt [s] the control period. xp: numpy or jax.numpy.
+    """
+    num = xp.sum(q_err * ff, axis=-1, keepdims=True)
+    den = xp.sum(ff * ff, axis=-1, keepdims=True) + FF_EPS
+    scale = xp.clip(scale + gains.feedforward_rate * dt * num / den, *FF_SCALE_RANGE)
+    off = balance_offsets(xp, quat, angvel, gains, q_err, qd_err) + (scale - 1.0) * ff
+    return off, scale

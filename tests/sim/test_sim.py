@@ -501,3 +501,32 @@ def test_mjx_balance_feedback_agrees_with_native(front_sample) -> None:
     np.testing.assert_array_equal(a.walks, b.walks)
     np.testing.assert_allclose(b.forward_speed, a.forward_speed, atol=3e-3)
     np.testing.assert_allclose(b.joint_rmse, a.joint_rmse, atol=ATOL_RMSE)
+
+
+@pytest.mark.slow
+def test_tracking_and_adaptation_take_up_a_softer_servos_lag(front_sample) -> None:
+    """Servos 30% softer than the commands assume lag their plan. The balance controller's
+    joint tracking (`BalanceGains.leg_pitch`) takes up part of that lag and its adaptive
+    feed-forward (`feedforward_rate`) more; each with the right sign: the joints follow the
+    plan closer with it than without it, and further with it reversed."""
+    from naogait_jax.sim import servo
+
+    p = GaitParams(*front_sample[[0, 3]].T)
+    kw = dict(steady_steps=2, backend="native", controller="feedforward+balance",
+              model_error=sim.ModelError(kp_scale=0.7))  # fmt: skip
+    on = servo.BalanceGains()
+    no_track = dict(leg_pitch=0.0, leg_pitch_rate=0.0)
+    variants = {
+        "on": on,
+        "no adaptation": on._replace(feedforward_rate=0.0),
+        "neither": on._replace(feedforward_rate=0.0, **no_track),
+        "tracking reversed": on._replace(feedforward_rate=0.0, **no_track)._replace(
+            leg_pitch=-on.leg_pitch
+        ),
+        "adaptation reversed": on._replace(feedforward_rate=-on.feedforward_rate, **no_track),
+    }
+    rmse = {k: sim.simulate(p, balance_gains=g, **kw).joint_rmse for k, g in variants.items()}
+    assert np.all(rmse["no adaptation"] < 0.9 * rmse["neither"]), rmse
+    assert np.all(rmse["on"] < 0.9 * rmse["no adaptation"]), rmse
+    assert np.all(rmse["tracking reversed"] > rmse["neither"]), rmse
+    assert np.all(rmse["adaptation reversed"] > rmse["neither"]), rmse
