@@ -48,11 +48,15 @@ def check_placement() -> dict:
     return {"spread": _spread(p.T), "found": shd.sharding_of(p) is not None, "error": err}
 
 
+# A short walk, coarsely sampled: the sharding is what is checked, not the pipeline.
+SMALL = ng.GaitConfig(n_steps=3, samples_per_step=16, start_samples=16, stop_samples=16)
+
+
 def check_evaluate() -> dict:
     p = _gaits(64)
-    one = ng.evaluate(p)
+    one = ng.evaluate(p, SMALL)
     ps = shd.shard_population(p)
-    many = ng.evaluate(ps)
+    many = ng.evaluate(ps, SMALL)
     rel = lambda a, b: float(jnp.max(jnp.abs(a - b) / (jnp.abs(b) + 1e-6)))
     return {
         "objectives_rel": rel(many.objectives, one.objectives),

@@ -94,8 +94,8 @@ class BalanceGains(NamedTuple):
     of all 12 joints is scaled by s (one number a gait, from 1), and s adapts towards the scale
     at which the joints track their plan, a normalised least-mean-squares step every tick:
     s += rate * dt * sum(e u) / (sum(u^2) + FF_EPS), e = q_plan - q, within FF_SCALE_RANGE.
-    A servo 30% softer than assumed needs 1/0.7 of the lag; s finds it in a few steps
-    (docs/simulation.md).
+    A servo 30% softer than assumed needs 1/0.7 of the lag, and s settles that much higher than
+    on the nominal robot (docs/simulation.md).
 
     Units: rad/rad and rad/(rad/s). The defaults were chosen on the sensitivity table
     (docs/results.md): hip roll feedback did not help there, so it is off, and joint tracking
