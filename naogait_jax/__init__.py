@@ -56,7 +56,11 @@ from naogait_jax.sharding import shard_population
 
 __version__ = "0.1.0"
 
-_LAZY = {"simulate": "naogait_jax.sim.rollout", "SimMetrics": "naogait_jax.sim.metrics"}
+_LAZY = {
+    "simulate": "naogait_jax.sim.rollout",
+    "SimMetrics": "naogait_jax.sim.metrics",
+    "robustness": "naogait_jax.sim.robustness",
+}
 
 
 def __getattr__(name: str):
@@ -109,6 +113,7 @@ __all__ = [
     "plan_at",
     "plan_gait",
     "refine",
+    "robustness",
     "run_es",
     "shard_population",
     "simulate",

@@ -31,31 +31,51 @@ class ModelError(NamedTuple):
 
     kp_scale: every servo's position gain times this; mass_scale: every body's mass and inertia
     times this; torso_com: (3,) [m] shift of the torso's centre of mass (torso frame; x forward);
-    friction: the soles' sliding friction coefficient (None: the model's FOOT_FRICTION).
+    friction: the soles' sliding friction coefficient (None: the model's FOOT_FRICTION);
+    torso_mass_scale: the torso's mass and inertia times this as well (the upper body's load);
+    sole_timeconst: [s] the sole-floor contact's solref time constant, its softness (None: the
+    model's SOLE_SOLREF).
     """
 
     kp_scale: float = 1.0
     mass_scale: float = 1.0
     torso_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
     friction: float | None = None
+    torso_mass_scale: float = 1.0
+    sole_timeconst: float | None = None
 
 
 def _apply_model_error(m: mujoco.MjModel, e: ModelError) -> None:
-    if not (e.kp_scale > 0 and e.mass_scale > 0 and (e.friction is None or e.friction > 0)):
-        raise ValueError(f"model error needs positive scales and friction, got {e}")
+    optional = [v for v in (e.friction, e.sole_timeconst) if v is not None]
+    if not all(v > 0 for v in (e.kp_scale, e.mass_scale, e.torso_mass_scale, *optional)):
+        raise ValueError(f"model error needs positive scales, friction and time constant, got {e}")
     if e.kp_scale != 1.0:  # position actuator: gain kp, bias -kp q
         m.actuator_gainprm[:, 0] *= e.kp_scale
         m.actuator_biasprm[:, 1] *= e.kp_scale
     if e.mass_scale != 1.0:
         m.body_mass[1:] *= e.mass_scale
         m.body_inertia[1:] *= e.mass_scale
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    if e.torso_mass_scale != 1.0:
+        m.body_mass[torso] *= e.torso_mass_scale
+        m.body_inertia[torso] *= e.torso_mass_scale
     if any(e.torso_com):
-        m.body_ipos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")] += e.torso_com
-    if e.friction is not None:
-        for p in ("l", "r"):
-            m.geom_friction[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{p}_sole"), 0] = (
-                e.friction
-            )
+        m.body_ipos[torso] += e.torso_com
+    for p in ("l", "r"):
+        sole = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{p}_sole")
+        if e.friction is not None:
+            m.geom_friction[sole, 0] = e.friction
+        if e.sole_timeconst is not None:
+            m.geom_solref[sole, 0] = e.sole_timeconst
+
+
+def perturbed_model(m: mujoco.MjModel, e: ModelError) -> mujoco.MjModel:
+    """A copy of `m` with the model error `e` applied on top of whatever `m` has."""
+    import copy
+
+    out = copy.copy(m)
+    _apply_model_error(out, e)
+    return out
 
 
 NOMINAL = ModelError()  # the planner's robot

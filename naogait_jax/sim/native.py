@@ -7,6 +7,8 @@ memory, open loop in one call per chunk, or tick by tick with the torso-attitude
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import mujoco
 import numpy as np
 
@@ -15,6 +17,27 @@ from naogait_jax.sim import servo
 from naogait_jax.sim.layout import SAGITTAL, _Layout, _layout, _observe, _step_terms
 
 NATIVE_CHUNK_BYTES = 256 * 2**20  # host memory for one chunk of native rollout output
+_PUSH_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+
+
+class Disturbance(NamedTuple):
+    """What randomised rollouts add to the closed loop, one row a rollout (robustness).
+
+    models: N models (each `layout.perturbed_model` of the simulated one; same sizes), or None;
+    push: (N, 4) a horizontal force on the torso's centre of mass: impulse (px, py) [N s], start
+    [s], duration [s] (force = impulse / duration over [start, start + duration));
+    noise: (3,) standard deviations of what the feedback reads: torso tilt [rad] (about x and
+    y), gyro [rad/s] and joint encoders [rad]; seed: (N,) ints, each rollout's noise stream.
+    """
+
+    models: list | None
+    push: np.ndarray
+    noise: np.ndarray
+    seed: np.ndarray
+
+    def rows(self, a: int, b: int) -> Disturbance:
+        models = None if self.models is None else self.models[a:b]
+        return Disturbance(models, self.push[a:b], self.noise, self.seed[a:b])
 
 
 # --- native MuJoCo backend -----------------------------------------------------------------------
@@ -29,13 +52,15 @@ def _native_rollout(
     with_qpos: bool = False,
     balance: servo.BalanceGains | None = None,
     plan: tuple[np.ndarray, np.ndarray] | None = None,
+    disturbance: Disturbance | None = None,
 ) -> tuple[dict, dict]:
     """Roll out N gaits with mujoco.rollout from rest at qpos0 (N, nq).
 
     ctrl (N, K+1, 12) reference at the ticks; steady (N, 2) energy window [s]; balance: the
     feedback's gains (None: open loop); plan: the planned joint angles and velocities (each
-    (N, K+1, 12)) the feedback tracks. Returns (observations (N, K, ...) at the end of every
-    tick, accumulators (N, ...)).
+    (N, K+1, 12)) the feedback tracks; disturbance: per-rollout models, pushes and sensor
+    noise (closed loop). Returns (observations (N, K, ...) at the end of every tick,
+    accumulators (N, ...)).
     """
     from mujoco import rollout as mjr
 
@@ -64,11 +89,14 @@ def _native_rollout(
             cmd[..., nm.actuator_indices(m)] = u
             state0 = np.zeros((b - a, nstate))
             state0[:, 1 : 1 + m.nq] = qpos0[a:b]  # time 0, at rest
-            if balance is None:  # open loop: the whole walk in one call
+            if balance is None and disturbance is None:  # open loop: one call for the walk
                 state, sens = pool.rollout(m, datas, state0, cmd)
             else:
                 ref = (plan[0][a:b], plan[1][a:b])
-                state, sens = _closed_loop(pool, m, datas, state0, cmd, nsub, balance, lay, ref)
+                dist = None if disturbance is None else disturbance.rows(a, b)
+                state, sens = _closed_loop(
+                    pool, m, datas, state0, cmd, nsub, balance, lay, ref, dist
+                )
             qpos = state[..., 1 : 1 + m.nq]
             qvel = state[..., 1 + m.nq : 1 + m.nq + m.nv]
             qvel0 = state0[:, None, 1 + m.nq : 1 + m.nq + m.nv]
@@ -89,11 +117,13 @@ def _native_rollout(
     return cat(obs_parts), cat(acc_parts)
 
 
-def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, plan):
+def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, plan, dist=None):
     """mujoco.rollout tick by tick: before each control tick the feedback reads the torso's
-    attitude and rate and the joints' angles and velocities off the state and moves that
-    tick's commands. state0 (c, nstate), cmd (c, S, nu) the open-loop commands, plan (q, qd)
-    each (c, K+1, 12) at the ticks; returns (state (c, S, nstate), sens (c, S, ns))."""
+    attitude and rate and the joints' angles and velocities off the state (with the
+    disturbance's sensor noise) and moves that tick's commands; the disturbance's pushes act
+    on the torso. state0 (c, nstate), cmd (c, S, nu) the open-loop commands, plan (q, qd)
+    each (c, K+1, 12) at the ticks; gains None: no feedback (a disturbed open loop); returns
+    (state (c, S, nstate), sens (c, S, ns))."""
     c, n_step, _ = cmd.shape
     act = nm.actuator_indices(m)
     q0 = 1 + lay.root + 3  # the quaternion in the state vector (after time)
@@ -102,14 +132,41 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
     state = np.empty((c, n_step, state0.shape[1]))
     sens = np.empty((c, n_step, m.nsensordata))
     s, scale = state0, np.ones((c, 1))
+    models, spec, noise, push_force = m, mujoco.mjtState.mjSTATE_CTRL, None, None
+    if dist is not None:
+        models = m if dist.models is None else list(dist.models)
+        spec = _PUSH_SPEC
+        n_ticks = n_step // nsub
+        # Each rollout's stream: (ticks, 2 tilt + 3 gyro + 12 encoders) standard normals.
+        draws = [np.random.default_rng(int(z)).standard_normal((n_ticks, 17)) for z in dist.seed]
+        sd = np.repeat(np.asarray(dist.noise, float), [2, 3, 12])
+        noise = np.stack(draws, axis=1) * sd  # (ticks, c, 17)
+        push_force = dist.push[:, :2] / np.maximum(dist.push[:, 3:4], 1e-9)  # (c, 2) [N]
+        torso = 6 * mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+        t_sub = np.arange(nsub) * lay.dt
     for k in range(0, n_step, nsub):
         u = cmd[:, k : k + nsub].copy()
         q_plan, qd_plan = plan[0][:, k // nsub], plan[1][:, k // nsub]
-        att = s[:, q0 : q0 + 4], s[:, w0 : w0 + 3]
-        err = q_plan - s[:, qj], qd_plan - s[:, vj]
-        ff = cmd[:, k, act] - q_plan  # this tick's fed-forward lag
-        off, scale = servo.feedback_step(np, scale, *att, *err, ff, gains, nsub * lay.dt)
-        u[..., act] += off[:, None]
-        state[:, k : k + nsub], sens[:, k : k + nsub] = pool.rollout(m, datas, s, u)
+        quat, angvel, q_meas = s[:, q0 : q0 + 4].copy(), s[:, w0 : w0 + 3], s[:, qj]
+        if noise is not None:
+            z = noise[k // nsub]
+            quat[:, 1:3] += quat[:, :1] * z[:, :2] / 2  # a small rotation about x and y
+            angvel, q_meas = angvel + z[:, 2:5], q_meas + z[:, 5:]
+        if gains is not None:
+            err = q_plan - q_meas, qd_plan - s[:, vj]
+            ff = cmd[:, k, act] - q_plan  # this tick's fed-forward lag
+            off, scale = servo.feedback_step(
+                np, scale, quat, angvel, *err, ff, gains, nsub * lay.dt
+            )
+            u[..., act] += off[:, None]
+        if push_force is not None:
+            xfrc = np.zeros((c, nsub, 6 * m.nbody))
+            t = k * lay.dt + t_sub  # (nsub,)
+            on = (t >= dist.push[:, 2:3]) & (t < dist.push[:, 2:3] + dist.push[:, 3:4])  # (c, nsub)
+            xfrc[..., torso : torso + 2] = on[..., None] * push_force[:, None, :]
+            u = np.concatenate([u, xfrc], axis=-1)
+        state[:, k : k + nsub], sens[:, k : k + nsub] = pool.rollout(
+            models, datas, s, u, control_spec=spec
+        )
         s = state[:, k + nsub - 1]
     return state, sens

@@ -78,12 +78,13 @@ from naogait_jax.sim.mjx import (
     mjx_model,
     warp_available,
 )
-from naogait_jax.sim.native import NATIVE_CHUNK_BYTES, _native_rollout
+from naogait_jax.sim.native import NATIVE_CHUNK_BYTES, Disturbance, _native_rollout
 
 # The public names of the simulation, this module's and those it takes from the others.
 __all__ = [
     "BACKENDS",
     "CONTACT_SLOTS",
+    "Disturbance",
     "COP_MIN_LOAD",
     "DEFAULT_STEADY_STEPS",
     "FALL_HEIGHT_FRACTION",
@@ -151,6 +152,7 @@ def simulate(
     return_trace: bool = False,
     record_qpos: bool = False,
     warp_graph_mode: str | None = None,
+    disturbance: Disturbance | None = None,
 ) -> SimMetrics | tuple[SimMetrics, SimTrace]:
     """Simulate the whole walk (start, steady steps, stop) of every gait in MuJoCo.
 
@@ -183,6 +185,8 @@ def simulate(
       record_qpos: keep the whole MuJoCo qpos of every tick in the trace (for rendering).
       warp_graph_mode: how backend "warp" launches its step on a GPU, one of WARP_GRAPH_MODES
         (default "WARP_STAGED"; see `mjx_model`).
+      disturbance: per-gait models, pushes and sensor noise (`native.Disturbance`; backend
+        "native" only): what `naogait_jax.sim.robustness` randomises.
 
     Returns:
       SimMetrics of (N,) arrays, or (SimMetrics, SimTrace) with return_trace (numpy, on the
@@ -214,6 +218,8 @@ def simulate(
         )
     if controller not in servo.CONTROLLERS:
         raise ValueError(f"controller must be one of {servo.CONTROLLERS}, got {controller!r}")
+    if disturbance is not None and backend != "native":
+        raise ValueError(f"a disturbance is simulated by backend 'native' only, not {backend!r}")
     if interpolation not in ("hold", "linear"):
         raise ValueError(f"interpolation must be 'hold' or 'linear', got {interpolation!r}")
     config = sim_config(config, steady_steps)
@@ -237,7 +243,7 @@ def simulate(
     if backend == "native":
         obs, acc = _native_rollout(
             m, qpos0, ref.ctrl, nsub, linear, ref.steady, nthread, record_qpos, balance,
-            (ref.q, ref.qd),
+            (ref.q, ref.qd), disturbance,
         )  # fmt: skip
     else:
         impl = "warp" if backend == "warp" else "jax"

@@ -1,0 +1,152 @@
+"""How often a gait walks on robots that are not the model: randomised rollouts.
+
+`robustness(params, n_rollouts=K, key=...)` rolls every gait out K times, each time on a robot
+drawn from `Perturbations` (servo gains, masses, the torso's centre of mass, sole friction and
+contact softness), pushed once on the torso during its steady steps and with noise on what
+its feedback reads, and returns the share of those rollouts that walk by the "walks" verdict
+(`sim.metrics`). The K draws are common to every gait of a call (common random numbers): a
+gait's score depends on the key and on the gait alone, not on the batch it came in, so that
+an optimiser comparing gaits compares them on the same robots. Native MuJoCo on the CPU
+(`mujoco.rollout` with a model a rollout, tick by tick; docs/simulation.md).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from naogait_jax.gait.params import GaitConfig, GaitParams
+from naogait_jax.sim import rollout as sim
+from naogait_jax.sim.control_grid import _batch_params, _timeline_fn
+from naogait_jax.sim.layout import ModelError, perturbed_model, sim_model
+
+
+class Perturbations(NamedTuple):
+    """The distribution a randomised rollout is drawn from; (lo, hi) are uniform ranges.
+
+    kp_scale: every servo gain times this (a real NAO's stiffness depends on its battery,
+    temperature and wear); mass_scale: every body's mass and inertia; torso_mass_scale: the
+    torso's on top (the upper body's load); torso_com [m]: the torso's centre of mass moved by
+    up to this forward or back and sideways (each uniform in +-); friction: the soles' sliding
+    friction; sole_timeconst [s]: the sole contact's solref time constant (its softness; the
+    model's is 5 ms); push_impulse [N s]: a horizontal impulse on the torso, in a uniform
+    direction, at a uniform time of the steady steps, over push_duration [s] (0.5 N s moves the
+    5.2 kg robot by about 0.1 m/s); tilt_noise [rad], gyro_noise [rad/s], encoder_noise [rad]:
+    standard deviations of the noise on the torso's tilt, its rate and the joint angles that
+    the feedback reads each tick.
+    """
+
+    kp_scale: tuple[float, float] = (0.8, 1.25)
+    mass_scale: tuple[float, float] = (0.95, 1.05)
+    torso_mass_scale: tuple[float, float] = (0.9, 1.1)
+    torso_com: float = 0.010
+    friction: tuple[float, float] = (0.5, 1.2)
+    sole_timeconst: tuple[float, float] = (0.004, 0.010)
+    push_impulse: tuple[float, float] = (0.0, 0.5)
+    push_duration: float = 0.1
+    tilt_noise: float = 0.0035
+    gyro_noise: float = 0.01
+    encoder_noise: float = 0.0005
+
+
+DEFAULT_PERTURBATIONS = Perturbations()
+
+
+class Draw(NamedTuple):
+    """One randomised rollout: the robot, the push and the noise stream."""
+
+    error: ModelError
+    push: tuple[
+        float, float, float
+    ]  # impulse (px, py) [N s], start as a fraction of the steady steps
+    seed: int
+
+
+def _check(p: Perturbations) -> None:
+    for name in ("kp_scale", "mass_scale", "torso_mass_scale", "friction", "sole_timeconst"):
+        lo, hi = getattr(p, name)
+        if not (0 < lo <= hi):
+            raise ValueError(f"perturbations.{name} must be a range 0 < lo <= hi, got {(lo, hi)}")
+    lo, hi = p.push_impulse
+    if not 0 <= lo <= hi:
+        raise ValueError(f"perturbations.push_impulse must be 0 <= lo <= hi, got {(lo, hi)}")
+    others = (p.torso_com, p.tilt_noise, p.gyro_noise, p.encoder_noise)
+    if not (p.push_duration > 0 and all(v >= 0 for v in others)):
+        raise ValueError(f"perturbations need push_duration > 0 and non-negative sizes, got {p}")
+
+
+def draws(n_rollouts: int, key: Any = 0, perturbations: Perturbations | None = None) -> list[Draw]:
+    """The n_rollouts randomised robots of a key (an int or a JAX PRNG key), deterministic."""
+    p = DEFAULT_PERTURBATIONS if perturbations is None else Perturbations(*perturbations)
+    _check(p)
+    if isinstance(key, int | np.integer):
+        seed = int(key)
+    else:  # a JAX key: its raw bits seed the generator
+        import jax
+
+        seed = [int(v) for v in np.asarray(jax.random.key_data(key)).ravel()]
+    rng = np.random.default_rng(seed)
+    uni = lambda r: float(rng.uniform(*r))
+    out = []
+    for _ in range(n_rollouts):
+        error = ModelError(
+            kp_scale=uni(p.kp_scale),
+            mass_scale=uni(p.mass_scale),
+            torso_com=(uni((-p.torso_com, p.torso_com)), uni((-p.torso_com, p.torso_com)), 0.0),
+            friction=uni(p.friction),
+            torso_mass_scale=uni(p.torso_mass_scale),
+            sole_timeconst=uni(p.sole_timeconst),
+        )
+        size, angle = uni(p.push_impulse), uni((0.0, 2 * np.pi))
+        push = (size * np.cos(angle), size * np.sin(angle), float(rng.uniform()))
+        out.append(Draw(error, push, int(rng.integers(2**31))))
+    return out
+
+
+def robustness(
+    params: GaitParams,
+    n_rollouts: int = 32,
+    key: Any = 0,
+    perturbations: Perturbations | None = None,
+    config: GaitConfig | None = None,
+    *,
+    controller: str = "feedforward+balance",
+    steady_steps: int | None = None,
+    nthread: int = 2,
+    return_walks: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """(N,) the share of `n_rollouts` randomised rollouts of each gait that walk.
+
+    params: GaitParams with scalar or (N,) fields [SI]; key: an int or a JAX PRNG key (the same
+    key gives the same numbers); perturbations: the distribution (default
+    `DEFAULT_PERTURBATIONS`); config, controller, steady_steps and nthread as `sim.simulate`
+    (default controller "feedforward+balance"; the model file's solver). return_walks: also
+    the (N, K) verdicts. One batched call of N * K rollouts.
+    """
+    if not (isinstance(n_rollouts, int | np.integer) and n_rollouts >= 1):
+        raise ValueError(f"n_rollouts must be an int >= 1, got {n_rollouts!r}")
+    d = draws(int(n_rollouts), key, perturbations)
+    pert = DEFAULT_PERTURBATIONS if perturbations is None else Perturbations(*perturbations)
+    p = _batch_params(params)
+    n, k = int(p.T.shape[0]), len(d)
+    config = sim.sim_config(config, steady_steps)
+    starts, _ = (np.asarray(a, float) for a in _timeline_fn(config)(p))
+    frac = np.array([dr.push[2] for dr in d])
+    steady = starts[:, 1], starts[:, config.n_steps]  # the steady steps' start and end [s]
+    t0 = steady[0][:, None] + frac[None, :] * (steady[1] - steady[0])[:, None]  # (N, K) [s]
+    tiled = GaitParams(*(np.repeat(np.asarray(f, float), k) for f in p))  # gait-major (N * K)
+    models = [perturbed_model(sim_model(), dr.error) for dr in d]
+    push = np.array([[dr.push[0], dr.push[1], 0.0, pert.push_duration] for dr in d] * n)
+    push[:, 2] = t0.ravel()
+    dist = sim.Disturbance(
+        models=models * n,
+        push=push,
+        noise=np.array([pert.tilt_noise, pert.gyro_noise, pert.encoder_noise]),
+        seed=np.array([dr.seed for dr in d] * n),
+    )
+    m = sim.simulate(tiled, config, controller=controller, backend="native", nthread=nthread,
+                     disturbance=dist)  # fmt: skip
+    walks = np.asarray(m.walks, bool).reshape(n, k)
+    share = walks.mean(axis=1)
+    return (share, walks) if return_walks else share

@@ -1,0 +1,65 @@
+"""ng.robustness: the share of randomised rollouts that walk (native MuJoCo)."""
+
+import numpy as np
+import pytest
+
+import naogait_jax as ng
+from naogait_jax.sim import rollout as sim
+from naogait_jax.sim.robustness import Perturbations, draws, robustness
+
+# A distribution with nothing random in it: the nominal robot, no push, no noise.
+NONE = Perturbations(
+    kp_scale=(1, 1), mass_scale=(1, 1), torso_mass_scale=(1, 1), torso_com=0.0,
+    friction=(0.7, 0.7), sole_timeconst=(0.005, 0.005), push_impulse=(0, 0),
+    tilt_noise=0.0, gyro_noise=0.0, encoder_noise=0.0,
+)  # fmt: skip
+K = 4
+
+
+@pytest.mark.slow
+def test_a_push_that_topples_the_gait_scores_below_one(front_sample) -> None:
+    p = ng.GaitParams(*front_sample[[0, 3]].T)
+    kw = dict(n_rollouts=K, key=1, steady_steps=2)
+    np.testing.assert_array_equal(robustness(p, perturbations=NONE, **kw), [1.0, 1.0])
+    # 4 N s on the 5.2 kg robot, 0.1 s long: about 0.8 m/s, more than any gait here survives.
+    shove = NONE._replace(push_impulse=(4.0, 4.0))
+    np.testing.assert_array_equal(robustness(p, perturbations=shove, **kw), [0.0, 0.0])
+
+
+@pytest.mark.slow
+def test_same_key_same_numbers_whatever_the_batch(front_sample) -> None:
+    """Common random numbers: a gait's score depends on the key and the gait, not on the gaits
+    beside it; the same key gives the same numbers."""
+    pair = ng.GaitParams(*front_sample[[0, 3]].T)
+    alone = ng.GaitParams(*front_sample[[3, 3]].T)
+    kw = dict(n_rollouts=K, key=7, steady_steps=2)
+    a, walks = robustness(pair, return_walks=True, **kw)
+    assert walks.shape == (2, K) and np.array_equal(a, walks.mean(axis=1))
+    np.testing.assert_array_equal(robustness(pair, **kw), a)
+    np.testing.assert_array_equal(robustness(alone, **kw), [a[1], a[1]])
+
+
+def test_draws_are_deterministic_and_within_their_ranges() -> None:
+    d = draws(64, key=3)
+    assert d == draws(64, key=3) and d != draws(64, key=4)
+    p = Perturbations()
+    kp = np.array([x.error.kp_scale for x in d])
+    assert kp.min() >= p.kp_scale[0] and kp.max() <= p.kp_scale[1] and kp.std() > 0.05
+    impulse = np.hypot(*np.array([x.push[:2] for x in d]).T)
+    assert impulse.max() <= p.push_impulse[1] + 1e-12
+    assert all(0 <= x.push[2] < 1 and abs(x.error.torso_com[0]) <= p.torso_com for x in d)
+
+
+def test_bad_input_is_refused() -> None:
+    p = ng.GaitParams(*np.array([[0.9, 0.1, 0.015, 0.18, 0.05, -0.02]]).T)
+    with pytest.raises(ValueError, match="n_rollouts"):
+        robustness(p, n_rollouts=0)
+    with pytest.raises(ValueError, match="friction"):
+        robustness(p, perturbations=Perturbations(friction=(1.0, 0.5)))
+    with pytest.raises(ValueError, match="push_impulse"):
+        robustness(p, perturbations=Perturbations(push_impulse=(-1.0, 0.5)))
+    dist = sim.Disturbance(None, np.zeros((1, 4)), np.zeros(3), np.zeros(1, int))
+    with pytest.raises(ValueError, match="native"):
+        sim.simulate(p, backend="mjx", disturbance=dist)
+    with pytest.raises(ValueError, match="positive"):
+        sim.sim_model(model_error=sim.ModelError(friction=0.0))
