@@ -132,6 +132,8 @@ def _prepare_out(
         if args.config or args.preset:
             raise UsageError("--resume uses the saved config.json; drop --config and --preset")
         over = cli_overrides(args)
+        if args.robust is not None:
+            over["robust"] = dataclasses.replace(saved.robust, n_rollouts=args.robust)
         for key, value in over.items():
             if key != "generations" and getattr(saved, key) != value:
                 raise UsageError(

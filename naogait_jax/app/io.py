@@ -222,9 +222,13 @@ def pareto_rows(
     return rows
 
 
-def write_pareto_csv(path, X, F, violation, representative: int | None) -> Path:
-    """pareto.csv: parameters (SI and mm), objectives (SI and the seed's), violation, flag."""
-    return write_csv(path, PARETO_COLUMNS, pareto_rows(X, F, violation, representative))
+def write_pareto_csv(path, X, F, violation, representative: int | None, extra=None) -> Path:
+    """pareto.csv: parameters (SI and mm), objectives (SI and the seed's), violation, flag, and
+    any ``extra`` columns ({name: (n,) values}, e.g. ``robustness``) after them."""
+    extra = extra or {}
+    rows = pareto_rows(X, F, violation, representative)
+    rows = [[*r, *(float(v[i]) for v in extra.values())] for i, r in enumerate(rows)]
+    return write_csv(path, [*PARETO_COLUMNS, *extra], rows)
 
 
 def write_history_csv(path, history: dict[str, np.ndarray]) -> Path:

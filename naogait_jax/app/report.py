@@ -46,7 +46,16 @@ def write_results(
         io.write_csv(
             out / io.REFINE_HISTORY_FILE, cols, zip(*(ref_hist[c] for c in cols), strict=True)
         )
-    io.write_pareto_csv(out / io.PARETO_FILE, sel.X, sel.F, sel.violation, sel.rep)
+    extra = {}
+    if settings.robust.n_rollouts:  # the constraint's own numbers (the same robots)
+        from naogait_jax.sim.robustness import robustness
+
+        r, X = settings.robust, np.asarray(sel.X, float)
+        extra["robustness"] = np.zeros(0) if not len(X) else robustness(
+            GaitParams(*X.T), r.n_rollouts, settings.seed, config=settings.gait,
+            steady_steps=r.steady_steps,
+        )  # fmt: skip
+    io.write_pareto_csv(out / io.PARETO_FILE, sel.X, sel.F, sel.violation, sel.rep, extra)
     with timed("report_s"):  # one compiled program serves both gaits
         rep = io.gait_report(sel.rep_x, settings.gait)
         seed_x = np.asarray(GaitParams.to_array(SEED_TABLE5), sel.rep_x.dtype)

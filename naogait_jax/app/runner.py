@@ -96,11 +96,11 @@ class _Progress:
                 dynamic_ncols=True,
             )
 
-    def update(self, n: int, evals_per_s: float, hv: float, feas: float, best) -> None:
+    def update(self, n: int, evals_per_s: float, hv: float, feas: float, best, extra="") -> None:
         if self.bar is None:
             return
         self.bar.set_postfix_str(
-            f"{evals_per_s:.0f} eval/s hv={hv:.4g} feasible={feas:.0%} {_fmt_best(best)}",
+            f"{evals_per_s:.0f} eval/s hv={hv:.4g} feasible={feas:.0%}{extra} {_fmt_best(best)}",
             refresh=False,
         )
         self.bar.update(n)
@@ -187,6 +187,14 @@ def run_ga(
         devices = None
 
     fn, fn_one = gait_problem(settings.gait)
+    robust = None
+    if settings.robust.n_rollouts:  # the robustness constraint (validated: --algo nsga2 only)
+        from naogait_jax.sim.robustness import robust_problem
+
+        r = settings.robust
+        robust = robust_problem(settings.gait, r.n_rollouts, r.min_robustness, r.steady_steps,
+                                settings.seed)  # fmt: skip
+        fn = robust.fn
     lower, upper = search_bounds(settings.gait, jax.numpy.result_type(float))
     k_init, k_run = jax.random.split(jax.random.key(settings.seed))
     G = settings.generations
@@ -256,8 +264,11 @@ def run_ga(
                     save_checkpoint(out, settings, rec)
                     last_ckpt = rec.generation
             evals = int(hist["n_evals"][-1]) - evals0
+            extra = ""
+            if robust is not None and len(robust.last.get("robustness", ())):
+                extra = f" robustness={np.median(robust.last['robustness']):.2f}"  # median
             bar.update(n, evals / max(c.seconds, 1e-9), float(hist["hypervolume"][-1]),
-                       float(hist["feasible_fraction"][-1]), hist["best"][-1])  # fmt: skip
+                       float(hist["feasible_fraction"][-1]), hist["best"][-1], extra)  # fmt: skip
             return stop_after is not None and stop_after <= rec.generation < G
 
         # A signal during a chunk is held until the chunk is committed, then ends the run at

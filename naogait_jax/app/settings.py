@@ -70,6 +70,19 @@ class HybridSettings:
 
 
 @dataclasses.dataclass(frozen=True)
+class RobustSettings:
+    """Randomised rollouts in the loop (``--robust K``, naogait_jax.sim.robustness): each
+    generation every otherwise feasible gait walks n_rollouts times on robots drawn once for the
+    run from its seed (the default perturbations), with the balance controller and
+    steady_steps steady steps; a gait whose share of walks falls short of min_robustness is
+    infeasible by the shortfall (added to its violation). n_rollouts 0: off."""
+
+    n_rollouts: int = 0
+    min_robustness: float = 0.9
+    steady_steps: int = 4
+
+
+@dataclasses.dataclass(frozen=True)
 class ESSettings:
     """evosax baselines on an equal-weight sum of normalised objectives (naogait_jax.optim.es)."""
 
@@ -121,6 +134,7 @@ class RunSettings:
     hybrid: HybridSettings = dataclasses.field(default_factory=HybridSettings)
     es: ESSettings = dataclasses.field(default_factory=ESSettings)
     export: ExportSettings = dataclasses.field(default_factory=ExportSettings)
+    robust: RobustSettings = dataclasses.field(default_factory=RobustSettings)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -137,6 +151,7 @@ def _section_classes() -> dict[str, type]:
         "hybrid": HybridSettings,
         "es": ESSettings,
         "export": ExportSettings,
+        "robust": RobustSettings,
     }
 
 
@@ -247,6 +262,11 @@ def validate_settings(s: RunSettings) -> None:
             raise UsageError(
                 f"n_refine must be in [1, pop_size = {s.pop_size}], got {sec.n_refine}"
             )
+    r = s.robust
+    if r.n_rollouts < 0 or not 0 < r.min_robustness <= 1 or r.steady_steps < 1:
+        raise UsageError("robust: n_rollouts >= 0, 0 < min_robustness <= 1, steady_steps >= 1")
+    if r.n_rollouts and s.algo != "nsga2":
+        raise UsageError(f"--robust works with --algo nsga2 only, not {s.algo}")
     from naogait_jax.optim.nsga2 import check_config
 
     try:
@@ -322,6 +342,13 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
         "--checkpoint-every", type=_positive_int, metavar="G", help="generations (default 10)"
     )
     p.add_argument("--chunk", type=_positive_int, metavar="G", help="generations per call (5)")
+    p.add_argument(
+        "--robust",
+        type=_nonneg_int,
+        metavar="K",
+        help="roll every feasible gait out K times on randomised robots each generation and "
+        "keep those that walk in at least robust.min_robustness (0.9) of them (native MuJoCo)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
     p.add_argument("--verify", action="store_true", help="verify the Pareto set in simulation")
@@ -384,5 +411,7 @@ def resolve_settings(args: argparse.Namespace) -> RunSettings:
     if args.config:
         s = settings_from_dict(read_json(args.config, "config file"), s, args.config)
     s = dataclasses.replace(s, **cli_overrides(args))
+    if getattr(args, "robust", None) is not None:
+        s = dataclasses.replace(s, robust=dataclasses.replace(s.robust, n_rollouts=args.robust))
     validate_settings(s)
     return s

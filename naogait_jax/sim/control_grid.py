@@ -77,7 +77,6 @@ class _Reference(NamedTuple):
 
     t: np.ndarray  # (K+1,)
     q: np.ndarray  # (N, K+1, 12) planned joint angles (clipped to the ranges)
-    qd: np.ndarray  # (N, K+1, 12) planned joint velocities [rad/s] (0 where not finite)
     ctrl: np.ndarray  # (N, K+1, 12) the servo commands (`servo.commands`, clipped to ctrlrange)
     hip: np.ndarray  # (N, K+1, 3)
     sole: np.ndarray  # (N, K+1, 2, 2) planned left, right sole centres xy
@@ -87,6 +86,7 @@ class _Reference(NamedTuple):
     steady: np.ndarray  # (N, 2)
     t_end: np.ndarray  # (N,)
     planned_speed: np.ndarray  # (N,)
+    qd: np.ndarray | None = None  # (N, K+1, 12) planned joint velocities [rad/s] (0: not finite)
 
 
 def _reference(

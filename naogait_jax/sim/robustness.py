@@ -12,6 +12,7 @@ an optimiser comparing gaits compares them on the same robots. Native MuJoCo on 
 
 from __future__ import annotations
 
+import functools
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -150,3 +151,48 @@ def robustness(
     walks = np.asarray(m.walks, bool).reshape(n, k)
     share = walks.mean(axis=1)
     return (share, walks) if return_walks else share
+
+
+class RobustProblem(NamedTuple):
+    """`robust_problem`'s batch function and what it saw last (for a progress bar)."""
+
+    fn: Any  # X (N, 6) -> (F (N, 3), violation (N,)), jit-able
+    last: dict  # "robustness": the (n,) shares of the last batch's feasible gaits
+
+
+@functools.lru_cache(maxsize=4)
+def robust_problem(
+    config: GaitConfig, n_rollouts: int, min_robustness: float, steady_steps: int, key: int
+) -> RobustProblem:
+    """The gait problem (`gait.problem.gait_problem`) with a robustness constraint: a gait that
+    is feasible there and walks in fewer than min_robustness of its n_rollouts randomised
+    rollouts (`robustness` with this key and steady_steps; the robots are the same for every
+    generation) gets the shortfall added to its violation. The rollouts run on the host
+    (`jax.pure_callback`), so the function is jit-able but not differentiable. Cached, so that
+    its compiled programs are reused."""
+    import jax
+    import jax.numpy as jnp
+
+    from naogait_jax import xla_options
+    from naogait_jax.gait.problem import gait_problem
+
+    fn_gait, _ = gait_problem(config)
+    last: dict = {}
+
+    def host(X: np.ndarray, v: np.ndarray) -> np.ndarray:
+        X, v = np.asarray(X, float), np.asarray(v, float)
+        ok = (v <= 0) & np.all(np.isfinite(X), axis=1)
+        r = np.ones(len(X))  # infeasible rows are left as they are
+        if ok.any():
+            gaits = GaitParams(*X[ok].T)
+            r[ok] = robustness(gaits, n_rollouts, key, config=config, steady_steps=steady_steps)
+        last["robustness"] = r[ok]
+        return r.astype(v.dtype)
+
+    @xla_options.jit
+    def fn(X):
+        F, v = fn_gait(X)
+        r = jax.pure_callback(host, jax.ShapeDtypeStruct(v.shape, v.dtype), X, v)
+        return F, v + jnp.maximum(min_robustness - r, 0.0)
+
+    return RobustProblem(fn, last)

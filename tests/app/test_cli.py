@@ -671,3 +671,26 @@ def test_a_second_interrupt_in_a_gc_callback_is_delivered_after_it():
             time.sleep(2)  # the second, delivered again: raised here
             where.append("not raised")
     assert where == ["returned"]
+
+
+@pytest.mark.slow
+def test_robust_run_writes_its_robustness_and_refuses_the_gradient_algos(
+    tmp_path, small_config, capsys
+):
+    """--robust K: a complete run whose pareto.csv has a robustness column, every Pareto gait
+    meeting robust.min_robustness; the refinement variants and a changed K on --resume exit 2."""
+    out = tmp_path / "robust"
+    args = [*BUDGET, "--config", small_config, "--robust", "2", "--out", out, "--no-plots"]
+    code = cli.main([*map(str, args), "--quiet"])
+    assert code == 0, capsys.readouterr().err[-3000:]
+    saved = json.loads((out / io.CONFIG_FILE).read_text())
+    assert saved["robust"]["n_rollouts"] == 2
+    header, rows = read_rows(out / io.PARETO_FILE)
+    assert header[-1] == "robustness"
+    assert all(float(r[-1]) >= saved["robust"]["min_robustness"] for r in rows)
+    for extra in (["--algo", "hybrid"], ["--algo", "nsga2+refine"]):
+        r = run_cli([*BUDGET, "--robust", "2", *extra, "--out", tmp_path / "x"])
+        assert r.returncode == 2 and "--robust works with --algo nsga2" in r.stderr
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = run_cli(["--resume", "--out", out, "--robust", "3", "--gens", "6"])
+    assert r.returncode == 2 and "robust" in r.stderr, r.stderr

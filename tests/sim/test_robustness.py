@@ -63,3 +63,27 @@ def test_bad_input_is_refused() -> None:
         sim.simulate(p, backend="mjx", disturbance=dist)
     with pytest.raises(ValueError, match="positive"):
         sim.sim_model(model_error=sim.ModelError(friction=0.0))
+
+
+@pytest.mark.slow
+def test_robust_problem_adds_the_shortfall_to_feasible_gaits_only(front_sample) -> None:
+    """`--robust`'s constraint: a feasible gait's violation grows by min_robustness minus its
+    robustness (when short), an infeasible one's stays as the gait problem gives it."""
+    import jax.numpy as jnp
+
+    from naogait_jax.gait.params import DEFAULT_CONFIG, SEED_TABLE5
+    from naogait_jax.gait.problem import gait_problem
+    from naogait_jax.sim.robustness import robust_problem
+
+    marginal = [0.994, 0.044, 0.015, 0.184, 0.035, -0.005]  # low sway: walks, but barely
+    X = np.stack([front_sample[0], marginal, SEED_TABLE5.to_array()]).astype(np.float32)
+    F0, v0 = (np.asarray(a) for a in gait_problem(DEFAULT_CONFIG)[0](jnp.asarray(X)))
+    assert v0[0] == 0 and v0[1] == 0 and v0[2] > 0  # two feasible gaits and the thesis' one
+    rp = robust_problem(DEFAULT_CONFIG, K, 0.9, 2, 1)
+    F, v = (np.asarray(a) for a in rp.fn(jnp.asarray(X)))
+    r = robustness(ng.GaitParams(*X[:2].astype(float).T), K, 1, steady_steps=2)
+    assert r[1] < 0.9  # the constraint bites on this one
+    np.testing.assert_array_equal(F, F0)
+    np.testing.assert_allclose(v[:2], np.maximum(0.9 - r, 0.0), atol=1e-6)
+    assert v[2] == v0[2]
+    np.testing.assert_array_equal(rp.last["robustness"], r)
