@@ -492,6 +492,19 @@ def write_gait_exports(
             "compensation is off by their ratio. best_gait_naoqi.json holds the planned angles."
         ),
     }
+    # What a robot-side loop at 100 Hz adds to these commands (the simulation's
+    # "feedforward+balance", docs/simulation.md), so that it can apply the same feedback.
+    rec["balance"] = {
+        "gains": servo.BalanceGains()._asdict(),
+        "rate_Hz": 100,
+        "tilt": "torso tilt about world x (roll) and y (pitch) [rad] (IMU), its rate (gyro)",
+        "attitude_feedback": "ankle/hip pitch and roll commands += gain * tilt + rate_gain * rate",
+        "joint_tracking": "hip, knee, ankle pitch += leg_pitch * (q_plan - q) + "
+        "leg_pitch_rate * (qd_plan - qd)",
+        "adaptive_feedforward": "u = command - q_plan; s += feedforward_rate * dt * sum(e u) / "
+        f"(sum(u^2) + {servo.FF_EPS}), e = q_plan - q, s in {list(servo.FF_SCALE_RANGE)}, from "
+        "1; command += (s - 1) u",
+    }
     atomic_write_json(out / COMMANDS_NAOQI_FILE, rec, indent=None)
 
 

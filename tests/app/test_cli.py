@@ -694,3 +694,16 @@ def test_robust_run_writes_its_robustness_and_refuses_the_gradient_algos(
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     r = run_cli(["--resume", "--out", out, "--robust", "3", "--gens", "6"])
     assert r.returncode == 2 and "robust" in r.stderr, r.stderr
+
+
+def test_exported_commands_name_their_gains_and_the_balance_loop(full_run):
+    """best_gait_commands_naoqi.json carries the servo gains the commands assume and the
+    balance controller's gains and laws, for a robot-side loop to apply."""
+    from naogait_jax.sim import servo
+
+    rec = json.loads((full_run / io.COMMANDS_NAOQI_FILE).read_text())
+    kp, _ = servo.servo_gains()
+    assert list(rec["servo"]["kp_Nm_per_rad"].values()) == pytest.approx(kp.tolist())
+    assert rec["balance"]["gains"] == servo.BalanceGains()._asdict()
+    assert rec["balance"]["rate_Hz"] == 100
+    assert {"attitude_feedback", "joint_tracking", "adaptive_feedforward"} <= set(rec["balance"])
