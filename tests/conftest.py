@@ -3,10 +3,11 @@
 The tests mirror the package (``tests/gait/``, ``tests/optim/``, ``tests/sim/``,
 ``tests/reference/``, ``tests/app/``, ``tests/contrib/``; the shared top-level modules and the
 layout at the top). Tiers: ``python -m pytest -m "not slow" -n 2`` is the quick tier (the unit
-checks of every layer; two pytest-xdist workers); ``python -m pytest`` (the README's, CI's) runs
-everything, the ``slow`` tests too (whole runs of the command line, walks in MuJoCo, sharded
-runs in subprocesses, long compiles and optimisations), in one process: the slow tests use
-both cores themselves, and two workers beside them run slower, not faster.
+checks of every layer; two pytest-xdist workers); ``python -m pytest -n 2 --dist loadfile``
+(the README's, CI's) runs everything, the ``slow`` tests too (whole runs of the command line,
+walks in MuJoCo, sharded runs in subprocesses, long compiles and optimisations), a test file a
+worker: a file's module fixtures (the shared runs and rollouts) then run once, not once a
+worker, and the whole suite takes half the time it takes in one process.
 """
 
 from __future__ import annotations
