@@ -131,6 +131,14 @@ def mjx_data(m: mujoco.MjModel, mx, n: int):
     )
 
 
+# The model fields a randomised rollout changes (`layout.ModelError`): servo gains, masses and
+# inertias, the torso's centre of mass, sole friction and contact softness.
+RANDOMIZED_FIELDS = (
+    "actuator_gainprm", "actuator_biasprm", "body_mass", "body_inertia", "body_ipos",
+    "geom_friction", "geom_solref",
+)  # fmt: skip
+
+
 @functools.lru_cache(maxsize=8)
 def _mjx_fn(
     m: mujoco.MjModel,
@@ -140,11 +148,14 @@ def _mjx_fn(
     impl: str = "jax",
     graph_mode: str | None = None,
     balance: servo.BalanceGains | None = None,
+    randomized: bool = False,
 ):
     """jit(vmap(one-gait rollout)) for this model (compiled once per batch shape).
 
     balance: gains of the feedback added to each tick's commands (None: open loop), as the
-    native backend's `_closed_loop`.
+    native backend's `_closed_loop`. randomized: each rollout also takes its own model fields
+    (RANDOMIZED_FIELDS), a push on the torso and the noise on the feedback's readings, as the
+    native backend's `Disturbance`.
 
     impl: MJX's implementation, "jax" (MJX's own JAX code) or "warp" (MuJoCo Warp's kernels,
     called from JAX; float32, its buffers sized for the batch at trace time).
@@ -167,7 +178,10 @@ def _mjx_fn(
     def to_ctrl(u12: jnp.ndarray) -> jnp.ndarray:
         return jnp.zeros(m.nu, u12.dtype).at[act].set(u12)
 
-    def one(qpos0, ctrl, steady, q_plan, qd_plan, n: int):
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+
+    def one(qpos0, ctrl, steady, q_plan, qd_plan, fields, push, noise, n: int):
+        mx_i = mx.replace(**fields) if randomized else mx
         d = mjx_data(m, mx, n)
         dtype = d.qpos.dtype
         d = d.replace(qpos=qpos0.astype(dtype))  # time 0, at rest
@@ -181,7 +195,11 @@ def _mjx_fn(
             d, acc, u0, u1 = carry
             d = d.replace(ctrl=to_ctrl(u0 + (u1 - u0) * f))
             qvel_pre, t_pre = d.qvel, d.time
-            d = mjx.step(mx, d)
+            if randomized:  # the push: impulse / duration over [start, start + duration)
+                on = (t_pre >= push[2]) & (t_pre < push[2] + push[3])
+                force = jnp.where(on, push[:2] / push[3], 0.0)
+                d = d.replace(xfrc_applied=d.xfrc_applied.at[torso, :2].set(force))
+            d = mjx.step(mx_i, d)
             power, tau_abs = _step_terms(jnp, d.sensordata, qvel_pre, lay)
             in_win = (t_pre >= steady[0]) & (t_pre < steady[1])
             acc = dict(
@@ -194,11 +212,16 @@ def _mjx_fn(
 
         def tick(carry, xs):
             d, acc, scale = carry
-            u01, q, qd = xs[:2], xs[2], xs[3]
+            u01, q, qd, z = xs[:2], xs[2], xs[3], xs[4]
             if balance is not None:
                 r, v = lay.root, lay.root_dof
-                err = q - d.qpos[lay.qpos_joints], qd - d.qvel[lay.dof_joints]
-                att = d.qpos[r + 3 : r + 7], d.qvel[v + 3 : v + 6]
+                quat, angvel = d.qpos[r + 3 : r + 7], d.qvel[v + 3 : v + 6]
+                q_meas = d.qpos[lay.qpos_joints]
+                if randomized:  # what the readings are off by (as native's _closed_loop)
+                    quat = quat.at[1:3].add(quat[0] * z[:2] / 2)
+                    angvel, q_meas = angvel + z[2:5], q_meas + z[5:]
+                err = q - q_meas, qd - d.qvel[lay.dof_joints]
+                att = quat, angvel
                 ff = u01[0] - q  # this tick's fed-forward lag
                 off, scale = servo.feedback_step(jnp, scale, *att, *err, ff, balance, nsub * lay.dt)
                 u01 = tuple(u + off.astype(u.dtype) for u in u01)
@@ -211,13 +234,14 @@ def _mjx_fn(
             return (d, acc, scale), _observe(jnp, d.qpos, d.sensordata, lay, with_qpos)
 
         ctrl = ctrl.astype(dtype)
-        xs = (ctrl[:-1], ctrl[1:], q_plan[:-1].astype(dtype), qd_plan[:-1].astype(dtype))
+        xs = (ctrl[:-1], ctrl[1:], q_plan[:-1].astype(dtype), qd_plan[:-1].astype(dtype),
+              noise.astype(dtype))  # fmt: skip
         (_, acc, _), obs = jax.lax.scan(tick, (d, acc0, jnp.ones(1, dtype)), xs)
         return obs, acc
 
-    def batch(qpos0, ctrl, steady, q_plan, qd_plan):
+    def batch(qpos0, ctrl, steady, q_plan, qd_plan, fields, push, noise):
         one_n = functools.partial(one, n=qpos0.shape[0])
-        return jax.vmap(one_n)(qpos0, ctrl, steady, q_plan, qd_plan)
+        return jax.vmap(one_n)(qpos0, ctrl, steady, q_plan, qd_plan, fields, push, noise)
 
     options = {"xla_gpu_graph_min_graph_size": 1} if xla_graphs else None
     return jax.jit(batch, compiler_options=options)
@@ -236,14 +260,26 @@ def _mjx_rollout(
     graph_mode: str | None = None,
     balance: servo.BalanceGains | None = None,
     plan: tuple[np.ndarray, np.ndarray] | None = None,
+    disturbance=None,
 ) -> tuple[dict, dict]:
     """The MJX (or Warp) rollout of `_native_rollout`'s arguments (plan: the planned joint
-    angles and velocities the feedback tracks, each (N, K+1, 12))."""
+    angles and velocities the feedback tracks, each (N, K+1, 12); disturbance: a
+    `native.Disturbance`, backend "mjx" only)."""
     x64 = jax.config.jax_enable_x64 and impl == "jax"  # Warp computes in float32 only
     dtype = jnp.float64 if x64 else jnp.float32
-    fn = _mjx_fn(m, nsub, linear, with_qpos, impl, graph_mode, balance)
+    randomized = disturbance is not None
+    fn = _mjx_fn(m, nsub, linear, with_qpos, impl, graph_mode, balance, randomized)
     q, qd = plan if plan is not None else (np.zeros_like(ctrl),) * 2
+    n, n_ticks = ctrl.shape[0], ctrl.shape[1] - 1
+    if randomized:
+        models = disturbance.models or [m] * n
+        fields = {f: np.stack([getattr(mi, f) for mi in models]) for f in RANDOMIZED_FIELDS}
+        push, noise = disturbance.push, disturbance.noise_draws(n_ticks)
+    else:  # placeholders the compiled function ignores
+        fields, push, noise = {}, np.zeros((n, 4)), np.zeros((n, n_ticks, 17))
+    fields = {f: np.asarray(v, dtype) for f, v in fields.items()}  # all float fields
     args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady, q, qd))
+    args = (*args, fields, np.asarray(push, dtype), np.asarray(noise, dtype))
     if sharding is not None:
         # Each device rolls out its own gaits (the vmapped rollout partitions along the batch).
         args = shd.shard_population(args, sharding)

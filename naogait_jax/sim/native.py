@@ -39,6 +39,13 @@ class Disturbance(NamedTuple):
         models = None if self.models is None else self.models[a:b]
         return Disturbance(models, self.push[a:b], self.noise, self.seed[a:b])
 
+    def noise_draws(self, n_ticks: int) -> np.ndarray:
+        """(N, n_ticks, 17) what the feedback's readings are off by each tick: tilt about x and
+        y [rad], gyro (3) [rad/s], joint encoders (12) [rad]; each rollout its own stream."""
+        sd = np.repeat(np.asarray(self.noise, float), [2, 3, 12])
+        rng = [np.random.default_rng(int(z)) for z in self.seed]
+        return np.stack([r.standard_normal((n_ticks, 17)) for r in rng]) * sd
+
 
 # --- native MuJoCo backend -----------------------------------------------------------------------
 def _native_rollout(
@@ -136,11 +143,7 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
     if dist is not None:
         models = m if dist.models is None else list(dist.models)
         spec = _PUSH_SPEC
-        n_ticks = n_step // nsub
-        # Each rollout's stream: (ticks, 2 tilt + 3 gyro + 12 encoders) standard normals.
-        draws = [np.random.default_rng(int(z)).standard_normal((n_ticks, 17)) for z in dist.seed]
-        sd = np.repeat(np.asarray(dist.noise, float), [2, 3, 12])
-        noise = np.stack(draws, axis=1) * sd  # (ticks, c, 17)
+        noise = dist.noise_draws(n_step // nsub).transpose(1, 0, 2)  # (ticks, c, 17)
         push_force = dist.push[:, :2] / np.maximum(dist.push[:, 3:4], 1e-9)  # (c, 2) [N]
         torso = 6 * mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
         t_sub = np.arange(nsub) * lay.dt

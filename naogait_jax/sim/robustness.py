@@ -114,6 +114,7 @@ def robustness(
     *,
     controller: str = "feedforward+balance",
     steady_steps: int | None = None,
+    backend: str = "auto",
     nthread: int = 2,
     return_walks: bool = False,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -122,7 +123,9 @@ def robustness(
     params: GaitParams with scalar or (N,) fields [SI]; key: an int or a JAX PRNG key (the same
     key gives the same numbers); perturbations: the distribution (default
     `DEFAULT_PERTURBATIONS`); config, controller, steady_steps and nthread as `sim.simulate`
-    (default controller "feedforward+balance"; the model file's solver). return_walks: also
+    (default controller "feedforward+balance"; the model file's solver); backend: "native",
+    "mjx" (jit + vmap over gaits x rollouts, each rollout its own model fields) or "auto"
+    (`sim.default_backend()`: native on a CPU, MJX with an accelerator). return_walks: also
     the (N, K) verdicts. One batched call of N * K rollouts.
     """
     if not (isinstance(n_rollouts, int | np.integer) and n_rollouts >= 1):
@@ -146,7 +149,9 @@ def robustness(
         noise=np.array([pert.tilt_noise, pert.gyro_noise, pert.encoder_noise]),
         seed=np.array([dr.seed for dr in d] * n),
     )
-    m = sim.simulate(tiled, config, controller=controller, backend="native", nthread=nthread,
+    if backend == "auto":
+        backend = sim.default_backend()
+    m = sim.simulate(tiled, config, controller=controller, backend=backend, nthread=nthread,
                      disturbance=dist)  # fmt: skip
     walks = np.asarray(m.walks, bool).reshape(n, k)
     share = walks.mean(axis=1)

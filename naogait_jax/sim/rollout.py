@@ -185,8 +185,8 @@ def simulate(
       record_qpos: keep the whole MuJoCo qpos of every tick in the trace (for rendering).
       warp_graph_mode: how backend "warp" launches its step on a GPU, one of WARP_GRAPH_MODES
         (default "WARP_STAGED"; see `mjx_model`).
-      disturbance: per-gait models, pushes and sensor noise (`native.Disturbance`; backend
-        "native" only): what `naogait_jax.sim.robustness` randomises.
+      disturbance: per-gait models, pushes and sensor noise (`native.Disturbance`; backends
+        "native" and "mjx"): what `naogait_jax.sim.robustness` randomises.
 
     Returns:
       SimMetrics of (N,) arrays, or (SimMetrics, SimTrace) with return_trace (numpy, on the
@@ -201,6 +201,8 @@ def simulate(
         backend = default_backend()
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if disturbance is not None and backend not in ("native", "mjx"):
+        raise ValueError(f"backends 'native' and 'mjx' simulate a disturbance, not {backend!r}")
     if backend == "warp":
         if not warp_available():
             raise ValueError(_WARP_MISSING)
@@ -218,8 +220,10 @@ def simulate(
         )
     if controller not in servo.CONTROLLERS:
         raise ValueError(f"controller must be one of {servo.CONTROLLERS}, got {controller!r}")
-    if disturbance is not None and backend != "native":
-        raise ValueError(f"a disturbance is simulated by backend 'native' only, not {backend!r}")
+    if disturbance is not None and backend not in ("native", "mjx"):
+        raise ValueError(
+            f"a disturbance is simulated by backends 'native' and 'mjx', not {backend!r}"
+        )
     if interpolation not in ("hold", "linear"):
         raise ValueError(f"interpolation must be 'hold' or 'linear', got {interpolation!r}")
     config = sim_config(config, steady_steps)
@@ -260,6 +264,7 @@ def simulate(
             warp_graph_mode,
             balance,
             (ref.q, ref.qd),
+            disturbance,
         )
     obs0 = _initial_obs(m, qpos0, ref.ctrl[:, 0], record_qpos)
     obs = {k: np.concatenate([obs0[k][:, None], v], axis=1) for k, v in obs.items()}

@@ -59,8 +59,8 @@ def test_bad_input_is_refused() -> None:
     with pytest.raises(ValueError, match="push_impulse"):
         robustness(p, perturbations=Perturbations(push_impulse=(-1.0, 0.5)))
     dist = sim.Disturbance(None, np.zeros((1, 4)), np.zeros(3), np.zeros(1, int))
-    with pytest.raises(ValueError, match="native"):
-        sim.simulate(p, backend="mjx", disturbance=dist)
+    with pytest.raises(ValueError, match="simulate a disturbance"):
+        sim.simulate(p, backend="warp", disturbance=dist)
     with pytest.raises(ValueError, match="positive"):
         sim.sim_model(model_error=sim.ModelError(friction=0.0))
 
@@ -87,3 +87,18 @@ def test_robust_problem_adds_the_shortfall_to_feasible_gaits_only(front_sample) 
     np.testing.assert_allclose(v[:2], np.maximum(0.9 - r, 0.0), atol=1e-6)
     assert v[2] == v0[2]
     np.testing.assert_array_equal(rp.last["robustness"], r)
+
+
+@pytest.mark.slow
+def test_mjx_and_native_robustness_agree_within_one_rollout(front_sample) -> None:
+    """16 gaits (14 of a front and two marginal low-sway ones) x 2 randomised rollouts on MJX
+    (float32, each rollout its own model fields, the push as xfrc_applied, the same noise
+    streams) and on native MuJoCo: every share within 1/K of the other's."""
+    marginal = [[0.994, 0.044, 0.015, 0.184, 0.035, -0.005],
+                [0.901, 0.041, 0.018, 0.198, 0.035, -0.006]]  # fmt: skip
+    p = ng.GaitParams(*np.vstack([front_sample[:14], marginal]).T)
+    kw = dict(n_rollouts=2, key=1, steady_steps=2)
+    native = robustness(p, backend="native", **kw)
+    mjx = robustness(p, backend="mjx", **kw)
+    assert native.min() < 1  # some rollouts fail: the agreement is not only on walks
+    assert np.all(np.abs(mjx - native) <= 1 / kw["n_rollouts"] + 1e-12), (native, mjx)
