@@ -1,15 +1,13 @@
-"""Walks per second of the robustness batch (`ng.robustness`), native MuJoCo on the CPU.
+"""Walks per second of the robustness batch (`ng.robustness`): native MuJoCo or MJX.
 
 Rolls out N gaits of a front (tests/data/front_sample.csv) K times each on randomised robots
 (the default perturbations, the balance controller) and reports closed-loop rollouts per
 second, for a few batch shapes and steady-step counts. The first call of each shape (planning
-compiles for its batch size) is timed apart as the warm-up; the figure is the median of the
-repeats. Writes benchmarks/results/robustness_cpu.json.
+compiles for its batch size, MJX its rollout) is timed apart as the warm-up; the figure is the
+median of the repeats. Writes benchmarks/results/robustness_<cpu|gpu>[_mjx].json.
 
     python benchmarks/bench_robustness.py [--repeat 3] [--shapes 8x4 16x8] [--steady 4 10]
-
-MJX and Warp do not take the randomised models yet (docs/simulation.md, 'Robustness'): there
-is no GPU figure to measure.
+    python benchmarks/bench_robustness.py --backend mjx --shapes 256x8 1024x8  # on a GPU
 """
 
 from __future__ import annotations
@@ -37,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shapes", nargs="+", default=["8x4", "16x8"], help="GAITSxROLLOUTS")
     ap.add_argument("--steady", nargs="+", type=int, default=[4, 10], help="steady steps")
     ap.add_argument("--nthread", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--backend", choices=("native", "mjx"), default="native")
     args = ap.parse_args(argv)
     env = print_environment(environment())
     front = np.loadtxt(FRONT, delimiter=",", skiprows=1)[:, :6]
@@ -46,7 +45,12 @@ def main(argv: list[str] | None = None) -> int:
         p = ng.GaitParams(*front[np.arange(n) % len(front)].T)
         for steady in args.steady:
             call = lambda i, p=p, k=k, steady=steady: ng.robustness(  # noqa: E731
-                p, n_rollouts=k, key=i, steady_steps=steady, nthread=args.nthread
+                p,
+                n_rollouts=k,
+                key=i,
+                steady_steps=steady,
+                nthread=args.nthread,
+                backend=args.backend,
             )
             t0 = time.perf_counter()
             share = call(0)
@@ -62,7 +66,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"{first_s:.1f} s), mean robustness {row['mean_robustness']:.2f}",
                 flush=True,
             )
-    path = write_record("robustness_cpu", {"env": env, "nthread": args.nthread, "rows": rows})
+    import jax
+
+    name = f"robustness_{'cpu' if jax.default_backend() == 'cpu' else 'gpu'}"
+    name += "" if args.backend == "native" else f"_{args.backend}"
+    rec = {"env": env, "backend": args.backend, "nthread": args.nthread, "rows": rows}
+    path = write_record(name, rec)
     print(f"wrote {path}")
     return 0
 

@@ -347,7 +347,7 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
         type=_nonneg_int,
         metavar="K",
         help="roll every feasible gait out K times on randomised robots each generation and "
-        "keep those that walk in at least robust.min_robustness (0.9) of them (native MuJoCo)",
+        "keep those that walk in at least robust.min_robustness (0.9) of them",
     )
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
