@@ -1,12 +1,14 @@
 """The run loop: NSGA-II (and its refinement variants) in checkpointed chunks, and the
 evosax baselines.
 
-NSGA-II generations run ``chunk`` at a time (``nsga2_run`` with ``separate_fn=True``: variation,
-the gait evaluation and survival are three compiled programs, and the evaluation's is the
-initial population's, so the costly gait pipeline compiles once), and the state is
-checkpointed atomically at chunk boundaries every ``checkpoint_every`` generations
-(:mod:`naogait_jax.app.record`). ``hybrid`` refines the first front after every chunk of
-``grad_every`` generations; ``nsga2+refine`` refines the final front once.
+NSGA-II generations run on the optimisers' one driver, ``nsga2_loop``, ``chunk`` at a time
+(``separate_fn=True``: variation, the gait evaluation and survival are three compiled programs,
+and the evaluation's is the initial population's, so the costly gait pipeline compiles once);
+its callback records each chunk and checkpoints the state atomically every
+``checkpoint_every`` generations (:mod:`naogait_jax.app.record`), its guard defers Ctrl-C to
+the chunk's end. ``hybrid`` refines the first front after every chunk of ``grad_every``
+generations (the driver's after-chunk hook); ``nsga2+refine`` refines the final front once;
+``--robust K`` swaps in the gait problem with the robustness constraint.
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ from naogait_jax.gait.problem import gait_problem
 def _refine_front(state, problem_one, lower, upper, rs, pop_size: int, nsga2_config):
     """One refinement of ``state``'s first front with RefineSettings or HybridSettings ``rs``
     (``steps`` or ``grad_steps`` gradient steps); returns (state, metrics)."""
-
     import jax.numpy as jnp
 
     from naogait_jax import sharding as shd

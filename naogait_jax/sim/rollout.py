@@ -19,8 +19,8 @@ the model by `sim_model` (actuator forces, sole positions, the sole-floor contac
 backends compute alike.
 
 Control: the reference is the plan's servo commands sampled at the control ticks
-t_k = k / control_rate (with controller "feedforward+balance" moved at each tick by the torso's
-attitude).
+t_k = k / control_rate (with controller "feedforward+balance" moved at each tick by the
+feedback of `servo.feedback_step`).
 interpolation="hold" (default) keeps ctrl = q_plan(t_k) over [t_k, t_k+1) (zero-order hold, as
 NAO's 10 ms joint command cycle does); "linear" interpolates q_plan(t_k) -> q_plan(t_k+1) over
 the physics substeps of the tick.
@@ -163,7 +163,8 @@ def simulate(
       controller: what the servos are commanded (`naogait_jax.sim.servo`): "feedforward" (default:
         the planned angles plus the lag that makes the planned torques, q + (tau + b qd) / kp,
         with the gains of the model file), "position" (the planned angles alone) or
-        "feedforward+balance" (the feed-forward plus torso-attitude feedback at every tick).
+        "feedforward+balance" (the feed-forward plus torso-attitude feedback, joint tracking
+        and an adaptive feed-forward scale at every tick: `servo.feedback_step`).
       balance_gains: that feedback's `servo.BalanceGains` (default: its defaults).
       steady_steps: override the number of steady steps (n_steps = steady_steps + 1).
       backend: "mjx" (jit + vmap, any JAX device), "warp" (the same through MJX's MuJoCo Warp

@@ -25,7 +25,8 @@ from naogait_jax.sim import model
 
 CONTROLLERS = ("feedforward", "position", "feedforward+balance")
 """`sim.simulate`'s controllers: "feedforward" (default), "position" (the plan as the command)
-and "feedforward+balance" (the feed-forward plus torso-attitude feedback, `BalanceGains`)."""
+and "feedforward+balance" (the feed-forward plus torso-attitude feedback, joint tracking and
+an adaptive feed-forward scale: `BalanceGains`, `feedback_step`)."""
 
 HIP_YAW_PITCH = (0, 6)  # JOINTS indices of the tied pair
 
