@@ -71,17 +71,20 @@ def test_robust_problem_adds_the_shortfall_to_feasible_gaits_only(front_sample) 
     robustness (when short), an infeasible one's stays as the gait problem gives it."""
     import jax.numpy as jnp
 
-    from naogait_jax.gait.params import DEFAULT_CONFIG, SEED_TABLE5
+    from naogait_jax.gait.params import SEED_TABLE5
     from naogait_jax.gait.problem import gait_problem
     from naogait_jax.sim.robustness import robust_problem
 
+    # A coarsely sampled walk: the constraint's wiring is checked, not the pipeline.
+    cfg = ng.GaitConfig(samples_per_step=16, start_samples=16, stop_samples=16)
+
     marginal = [0.994, 0.044, 0.015, 0.184, 0.035, -0.005]  # low sway: walks, but barely
     X = np.stack([front_sample[0], marginal, SEED_TABLE5.to_array()]).astype(np.float32)
-    F0, v0 = (np.asarray(a) for a in gait_problem(DEFAULT_CONFIG)[0](jnp.asarray(X)))
+    F0, v0 = (np.asarray(a) for a in gait_problem(cfg)[0](jnp.asarray(X)))
     assert v0[0] == 0 and v0[1] == 0 and v0[2] > 0  # two feasible gaits and the thesis' one
-    rp = robust_problem(DEFAULT_CONFIG, K, 0.9, 2, 1)
+    rp = robust_problem(cfg, K, 0.9, 2, 1)
     F, v = (np.asarray(a) for a in rp.fn(jnp.asarray(X)))
-    r = robustness(ng.GaitParams(*X[:2].astype(float).T), K, 1, steady_steps=2)
+    r = robustness(ng.GaitParams(*X[:2].astype(float).T), K, 1, config=cfg, steady_steps=2)
     assert r[1] < 0.9  # the constraint bites on this one
     np.testing.assert_array_equal(F, F0)
     np.testing.assert_allclose(v[:2], np.maximum(0.9 - r, 0.0), atol=1e-6)
