@@ -34,11 +34,3 @@ def nao_model():
 
     return model.load_model()
 
-
-# The files that take longest, started first: under the README's `--dist loadfile` a worker
-# takes a whole file, and the last long file to start sets the suite's wall time.
-_LONG_FILES = ("test_sharding.py", "test_sim.py", "test_robustness.py", "test_cli.py")
-
-
-def pytest_collection_modifyitems(config, items) -> None:
-    items.sort(key=lambda item: item.path.name not in _LONG_FILES)  # stable: order kept within
