@@ -33,4 +33,3 @@ def nao_model():
     from naogait_jax.sim import model
 
     return model.load_model()
-
