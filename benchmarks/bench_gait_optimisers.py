@@ -69,7 +69,7 @@ from naogait_jax.app.settings import ESSettings, HybridSettings, RefineSettings 
 from naogait_jax.gait.objectives import reference_point  # noqa: E402
 from naogait_jax.gait.params import DEFAULT_CONFIG, search_bounds  # noqa: E402
 from naogait_jax.gait.problem import gait_problem  # noqa: E402
-from naogait_jax.optim.hybrid import refine_front  # noqa: E402
+from naogait_jax.optim.hybrid import refine_front_jit  # noqa: E402
 from naogait_jax.optim.hypervolume import hypervolume_host  # noqa: E402
 from naogait_jax.optim.nsga2 import nsga2_init, nsga2_run  # noqa: E402
 from naogait_jax.optim.pareto import nondominated_mask  # noqa: E402
@@ -101,20 +101,10 @@ def _front(F, v) -> np.ndarray:
     return F[nondominated_mask(F)] if len(F) else F
 
 
-@functools.lru_cache(maxsize=1)
-def _refine_jit():
-    from naogait_jax import xla_options
-
-    return xla_options.jit(
-        refine_front,
-        static_argnames=("fn_one", "config", "grad_steps", "n_refine", "eps", "temperature"),
-    )
-
-
 def _refine(p: Problem, state, rs, steps: int, config):
     """One refinement of the first front, as the command line's `runner._refine_front`."""
     dt = state.X.dtype
-    new, m = _refine_jit()(
+    new, m = refine_front_jit(
         state,
         p.fn_one,
         p.lower,
@@ -290,7 +280,7 @@ def warm_up(p, optimisers, budgets, es_budgets) -> float:
     if steps:
         c = ng.DEFAULT_PRESET.config
         s0 = nsga2_init(jax.random.key(0), p.fn, p.lower, p.upper, POP, c, separate_fn=True)
-        _ = _refine_jit().lower  # makes the jit before the threads race to make it
+        _ = refine_front_jit.lower  # makes the optioned jit before the threads race to make it
         tasks += [functools.partial(_refine, p, s0, RefineSettings(), n, c) for n in steps]
     es = [o for o in optimisers if o in ng.ES_ALGORITHMS]
     if es:
