@@ -372,13 +372,15 @@ def gait_report(x: np.ndarray, config) -> dict[str, Any]:
     import jax
     import jax.numpy as jnp
 
-    from naogait_jax.gait.params import PARAM_BOUNDS, GaitParams
+    from naogait_jax.gait.params import GaitParams, param_bounds
     from naogait_jax.gait.plan import sample_rate_times
 
     dt = jnp.result_type(float)
     x = np.asarray(x)
     times = sample_rate_times(GaitParams(*map(float, x)), CONTROL_RATE_HZ, config)
-    n_max = max(rate_grid_length(max(float(PARAM_BOUNDS[1].T), float(x[0])), config), len(times))
+    n_max = max(
+        rate_grid_length(max(float(param_bounds(config)[1].T), float(x[0])), config), len(times)
+    )
     padded = np.concatenate([times, np.full(n_max - len(times), times[-1])])
     ev, plan, traj = _report_jit()(jnp.asarray(x, dt), jnp.asarray(padded, dt), config)
     ev, plan, traj = jax.device_get((ev, plan, traj))

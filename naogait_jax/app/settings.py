@@ -369,6 +369,13 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address")
     p.add_argument("--num-processes", type=_positive_int, metavar="N", help="processes in all")
     p.add_argument("--process-id", type=_nonneg_int, metavar="I", help="this process, 0..N-1")
+    p.add_argument(
+        "--hip-path",
+        choices=("seed", "preview"),
+        help="the hip's horizontal path: 'seed' (the thesis' quintic sway, its bounds) or "
+        "'preview' (planned from a ZMP reference on the linear inverted pendulum, with the "
+        "fast-walking bounds: steps from 0.25 s); the config's gait.hip_path",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or tables")
     p.add_argument("--verbose", action="store_true", help="print every setting before the run")
@@ -411,6 +418,11 @@ def resolve_settings(args: argparse.Namespace) -> RunSettings:
     if args.config:
         s = settings_from_dict(read_json(args.config, "config file"), s, args.config)
     s = dataclasses.replace(s, **cli_overrides(args))
+    if getattr(args, "hip_path", None) is not None:
+        try:
+            s = dataclasses.replace(s, gait=s.gait.replace(hip_path=args.hip_path))
+        except ValueError as e:  # the dataclass's own validation (GaitConfig)
+            raise UsageError(f"gait: {e}") from None
     if getattr(args, "robust", None) is not None:
         s = dataclasses.replace(s, robust=dataclasses.replace(s.robust, n_rollouts=args.robust))
     validate_settings(s)

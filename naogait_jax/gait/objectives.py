@@ -18,13 +18,13 @@ from naogait_jax import xla_options
 from naogait_jax.gait import robot
 from naogait_jax.gait.params import (
     DEFAULT_CONFIG,
-    PARAM_BOUNDS,
     GaitConfig,
     GaitParams,
     bounds_arrays,
+    param_bounds,
 )
-from naogait_jax.gait.plan import GaitPlan, _plan, walk_state_on
-from naogait_jax.gait.trajectory import is_steady, sample_time, steady_mask, timeline
+from naogait_jax.gait.plan import GaitPlan, _plan, gait_timeline, walk_state_on
+from naogait_jax.gait.trajectory import is_steady, sample_time, steady_mask
 
 Array = jnp.ndarray
 
@@ -67,7 +67,7 @@ def reference_point(config: GaitConfig = DEFAULT_CONFIG) -> np.ndarray:
       constraints) for a whole step of the longest period;
     - F_v = T / H <= 1 / min_speed (the walk_speed constraint), else T_max / H_MIN.
     """
-    lo, hi = PARAM_BOUNDS
+    lo, hi = param_bounds(config)
     length = 2.0 * hi.H + robot.SOLE_LENGTH
     width = config.foot_separation + robot.SOLE_WIDTH
     S = config.samples_per_step * float(np.hypot(length, width))
@@ -137,7 +137,7 @@ def finish_scores(params: GaitParams, terms: SampleTerms, config: GaitConfig) ->
     E = dt * power_sum / n_steady
     F_v = T / jnp.maximum(H, H_MIN)
 
-    lo, hi = bounds_arrays(dtype)
+    lo, hi = bounds_arrays(dtype, config)
     x = jnp.stack([jnp.asarray(v, dtype) for v in params])
     bounds = jnp.sum((jnp.maximum(lo - x, 0.0) + jnp.maximum(x - hi, 0.0)) / (hi - lo))
     joint_limits = sum(terms.maxima[1:12], terms.maxima[0])
@@ -197,7 +197,7 @@ def evaluate_one_by_samples(params: GaitParams, config: GaitConfig = DEFAULT_CON
     `SampleTerms`, instead of a plan of the whole walk: the same functions, summed in another
     order. What the GPU's fused kernel runs (`naogait_jax.contrib.fused`); a loop carries 20 numbers
     where the plan holds every sample's."""
-    tl = timeline(params, config)
+    tl = gait_timeline(params, config)
     dtype = tl.T.dtype
 
     def body(k, acc):

@@ -61,30 +61,48 @@ SEED_TABLE5 = GaitParams(T=0.70, H=0.0798, Z1=0.02014, Z2=0.185, Y=0.0359, Y1=-0
 SEED_TABLE5_OBJECTIVES = {"S_mm": 211.54, "E_Nmm": 5801.3, "F_v": 0.007}
 
 
-def bounds_arrays(dtype=jnp.float32) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """PARAM_BOUNDS as two (6,) arrays."""
+# The fast-walking preset, the bounds of hip_path "preview" (docs/gait_model.md): steps down to
+# 0.25 s and lengths up to 0.10 m (NAO walking engines: 0.23-0.25 s, 0.04-0.08 m); hips down to
+# 0.160 m, since a long step needs bent knees; Y the ZMP reference's peak-to-peak lateral shift
+# (0.10 + 2 x 5.6 mm = 0.1112 m puts it on the sole centres, whose inner edges are 22 mm apart)
+# and Y1 its forward roll within the stance sole in single support.
+PREVIEW_BOUNDS: tuple[GaitParams, GaitParams] = (
+    GaitParams(T=0.25, H=0.0, Z1=0.0, Z2=0.160, Y=0.060, Y1=-0.020),
+    GaitParams(T=1.0, H=0.100, Z1=0.020, Z2=0.2029, Y=0.120, Y1=0.040),
+)
+"""(lower, upper) bounds of the parameters with hip_path "preview", SI units."""
+
+
+def param_bounds(config: GaitConfig | None = None) -> tuple[GaitParams, GaitParams]:
+    """(lower, upper) bounds of a config's gait family: PARAM_BOUNDS (the thesis') for hip_path
+    "seed", PREVIEW_BOUNDS (fast walking; Y and Y1 shape the ZMP reference) for "preview"."""
+    return PREVIEW_BOUNDS if config is not None and config.hip_path == "preview" else PARAM_BOUNDS
+
+
+def bounds_arrays(dtype=jnp.float32, config: GaitConfig | None = None):
+    """`param_bounds(config)` as two (6,) arrays."""
     # From NumPy: eager jnp.stack would compile two small programs at every start of the CLI.
-    return tuple(jnp.asarray(np.asarray(b, np.dtype(dtype))) for b in PARAM_BOUNDS)
+    return tuple(jnp.asarray(np.asarray(b, np.dtype(dtype))) for b in param_bounds(config))
 
 
 def search_bounds(config: GaitConfig, dtype=jnp.float32) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """The optimisers' search box, two (6,) arrays: PARAM_BOUNDS with Z1's lower bound raised to
-    config.min_clearance (Z1 is the mid-swing clearance, so lower lifts are infeasible anyway;
-    searching them would spend evaluations). The violation still scores the clearance, so a
-    gait handed to `evaluate` from outside the box is flagged alike."""
-    lo, hi = (np.asarray(b, np.dtype(dtype)) for b in PARAM_BOUNDS)
+    """The optimisers' search box, two (6,) arrays: `param_bounds(config)` with Z1's lower bound
+    raised to config.min_clearance (Z1 is the mid-swing clearance, so lower lifts are infeasible
+    anyway; searching them would spend evaluations). The violation still scores the clearance,
+    so a gait handed to `evaluate` from outside the box is flagged alike."""
+    lo, hi = (np.asarray(b, np.dtype(dtype)) for b in param_bounds(config))
     lo = lo.copy()
     lo[PARAM_NAMES.index("Z1")] = max(lo[PARAM_NAMES.index("Z1")], config.min_clearance)
     return jnp.asarray(lo), jnp.asarray(hi)
 
 
-def check_params(params: GaitParams) -> None:
-    """Raise ValueError naming the first parameter outside PARAM_BOUNDS or not finite.
+def check_params(params: GaitParams, config: GaitConfig | None = None) -> None:
+    """Raise ValueError naming the first parameter outside `param_bounds(config)` or not finite.
 
     For user-facing entry points (the CLI, `plan_gait` with `strict=True`); the batched
     `evaluate` flags such gaits by their constraint violation instead.
     """
-    lo, hi = PARAM_BOUNDS
+    lo, hi = param_bounds(config)
     for name, v, a, b in zip(PARAM_NAMES, params, lo, hi, strict=True):
         arr = np.asarray(v, dtype=float)
         if not np.all(np.isfinite(arr)):
@@ -111,6 +129,8 @@ class GaitConfig:
     stand_height: float = 0.200
     hip_x_offset: float = 0.0
     swing_profile: str = "seed"
+    hip_path: str = "seed"
+    preview_passes: int = 1
     zmp_margin: float = 0.0
     gravity: float = 9.81
     min_clearance: float = 0.015
@@ -133,14 +153,18 @@ class GaitConfig:
                 raise ValueError(f"{name} must be positive")
         if self.swing_profile not in ("seed", "smooth"):
             raise ValueError("swing_profile must be 'seed' or 'smooth'")
+        if self.hip_path not in ("seed", "preview"):
+            raise ValueError("hip_path must be 'seed' or 'preview'")
         if self.zmp_margin < 0.0 or self.gravity <= 0.0:
             raise ValueError("zmp_margin must be >= 0 and gravity > 0")
         if self.min_clearance < 0.0 or self.min_speed < 0.0:
             raise ValueError("min_clearance and min_speed must be >= 0")
-        if self.min_clearance > PARAM_BOUNDS[1].Z1:
+        if not isinstance(self.preview_passes, int) or not 0 <= self.preview_passes <= 4:
+            raise ValueError("preview_passes must be an integer from 0 to 4")
+        z1_max = param_bounds(self)[1].Z1
+        if self.min_clearance > z1_max:
             raise ValueError(
-                f"min_clearance must not exceed Z1's upper bound {PARAM_BOUNDS[1].Z1} m "
-                "(no gait could meet it)"
+                f"min_clearance must not exceed Z1's upper bound {z1_max} m (no gait could meet it)"
             )
 
     @property

@@ -19,6 +19,7 @@ from naogait_jax.gait import robot
 from naogait_jax.gait.dynamics import walk_dynamics
 from naogait_jax.gait.kinematics import _leg_ik_core
 from naogait_jax.gait.params import DEFAULT_CONFIG, GaitConfig, GaitParams, check_params
+from naogait_jax.gait.preview import lipm_correction, zmp_reference
 from naogait_jax.gait.trajectory import (
     Timeline,
     ankle_positions,
@@ -71,13 +72,35 @@ def _joint_path(tl: Timeline, t: Array, config: GaitConfig):
     return (jnp.stack(qs), torso), (jnp.stack(miss), hip, ankles)
 
 
+def gait_timeline(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Timeline:
+    """`trajectory.timeline` of one gait, with hip_path "preview" its multibody correction.
+
+    The pendulum's hip path puts the cart-table ZMP on the reference, not the multibody ZMP of
+    the 13 bodies (the legs carry 43% of the mass). Each of `config.preview_passes` passes plans
+    the walk on the sample grid, takes the multibody ZMP's error against the reference there,
+    and adds the LIPM response to minus that error (summed over the passes) to the hip's path:
+    Kajita's dynamics filter, in closed form (docs/gait_model.md, "Preview hip path").
+    """
+    tl = timeline(params, config)
+    if tl.hip_lipm is None or config.preview_passes == 0:
+        return tl
+    times = sample_times(tl, config)
+    u = jnp.zeros(times.shape + (2,), tl.T.dtype)
+    pendulum = jax.vmap(lambda t: zmp_reference(tl.hip_lipm, t))(times)
+    for _ in range(config.preview_passes):
+        zmp = jax.vmap(walk_state_on, in_axes=(None, 0, None))(tl, times, config).zmp
+        u = u - (zmp - pendulum)
+        tl = tl._replace(hip_correction=lipm_correction(times, u, tl.hip_lipm.omega))
+    return tl
+
+
 def walk_state(params: GaitParams, t: Array, config: GaitConfig = DEFAULT_CONFIG) -> WalkState:
     """The plan of one gait (scalar fields) at one time t [s].
 
     Joint velocities and accelerations are exact time derivatives of paths + IK (nested
     forward-mode autodiff); body motion follows from them by exact rigid-body kinematics.
     """
-    return walk_state_on(timeline(params, config), t, config)
+    return walk_state_on(gait_timeline(params, config), t, config)
 
 
 def walk_state_on(tl: Timeline, t: Array, config: GaitConfig = DEFAULT_CONFIG) -> WalkState:
@@ -182,8 +205,10 @@ def gait_plan_from_states(s: WalkState, config: GaitConfig) -> GaitPlan:
 
 
 def _plan(params: GaitParams, config: GaitConfig) -> GaitPlan:
-    times = sample_times(timeline(params, config), config)
-    return gait_plan_from_states(plan_at(params, times, config), config)
+    tl = gait_timeline(params, config)
+    times = sample_times(tl, config)
+    states = jax.vmap(lambda t: walk_state_on(tl, t, config))(times)
+    return gait_plan_from_states(states, config)
 
 
 # plan_gait's program: called outside a jit (a user's plan, or jax.grad of one), the planner
@@ -197,12 +222,12 @@ def plan_gait(
 ) -> GaitPlan:
     """The whole walk of one gait (scalar fields) on its sample grid; see `GaitPlan`.
 
-    strict=True raises ValueError for parameters outside PARAM_BOUNDS (checked on the host, so
-    not under jit); otherwise such gaits are planned as given. Jitted (config static);
+    strict=True raises ValueError for parameters outside `param_bounds(config)` (checked on the
+    host, so not under jit); otherwise such gaits are planned as given. Jitted (config static);
     differentiable; usable inside a user's jit, vmap or grad.
     """
     if strict:
-        check_params(params)
+        check_params(params, config)
     return _plan_jit(params, config)
 
 

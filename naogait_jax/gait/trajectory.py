@@ -23,6 +23,13 @@ from naogait_jax.gait.polynomials import (
     swing_height,
     swing_progress,
 )
+from naogait_jax.gait.preview import (
+    LipmCorrection,
+    LipmRamps,
+    correction_position,
+    lipm_position,
+    lipm_ramps,
+)
 
 Array = jnp.ndarray
 T_MIN = 0.05  # [s] the timeline needs T > 0; out-of-bounds T is flagged, not failed
@@ -43,6 +50,8 @@ class Timeline(NamedTuple):
     hip_z: tuple[Array, ...]  # knots (t, p, v, a) of the hip height
     share_t0: Array  # (n+2,) starts of the load-share transitions [s]
     share_t1: Array  # (n+2,) their ends [s]
+    hip_lipm: LipmRamps | None = None  # hip_path "preview": the (x, y) path; hip_x, hip_y unused
+    hip_correction: LipmCorrection | None = None  # "preview": its multibody correction
 
 
 def walk_end_time(T: float, config: GaitConfig) -> float:
@@ -130,6 +139,9 @@ def timeline(params: GaitParams, config: GaitConfig) -> Timeline:
 
     share_t0 = jnp.concatenate([zero[None], t_k[:n] + T1, (t_k[n] + T1)[None]])
     share_t1 = jnp.concatenate([f(Ts)[None], t_k[1:], t_end[None]])
+    hip_lipm = None
+    if config.hip_path == "preview":
+        hip_lipm = lipm_ramps(t_k, T, T1, t_end, x1, Y, Y1, Z2, config)
     return Timeline(
         T=T,
         T1=T1,
@@ -143,14 +155,20 @@ def timeline(params: GaitParams, config: GaitConfig) -> Timeline:
         hip_z=(hz_t, hz_p, hz_v, hz_a),
         share_t0=share_t0,
         share_t1=share_t1,
+        hip_lipm=hip_lipm,
     )
 
 
 def hip_position(tl: Timeline, t: Array) -> Array:
     """(3,) world position of the hip midpoint at time t [m]."""
+    z = piecewise_quintic(t, *tl.hip_z) + robot.FOOT_HEIGHT
+    if tl.hip_lipm is not None:
+        xy = lipm_position(tl.hip_lipm, t)
+        if tl.hip_correction is not None:
+            xy = xy + correction_position(tl.hip_correction, t)
+        return jnp.stack([xy[0], xy[1], z])
     x = piecewise_quintic(t, *tl.hip_x)
     y = piecewise_quintic(t, *tl.hip_y)
-    z = piecewise_quintic(t, *tl.hip_z) + robot.FOOT_HEIGHT
     return jnp.stack([x, y, z])
 
 

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from naogait_jax.gait import robot
+from naogait_jax.reference import preview
 from naogait_jax.reference.dynamics import (
     body_wrenches,
     joint_torques,
@@ -68,6 +69,9 @@ __all__ = [
 PARAM_NAMES: tuple[str, ...] = ("T", "H", "Z1", "Z2", "Y", "Y1")
 PARAM_LOWER = np.array([0.5, 0.0, 0.0, 0.180, 0.0, -0.050])  # seed §3.1, SI
 PARAM_UPPER = np.array([1.0, 0.312, 0.020, robot.LEG_LENGTH, 0.100, 0.050])
+# The doc's fast-walking bounds of hip_path "preview".
+PREVIEW_LOWER = np.array([0.25, 0.0, 0.0, 0.160, 0.060, -0.020])
+PREVIEW_UPPER = np.array([1.0, 0.100, 0.020, robot.LEG_LENGTH, 0.120, 0.040])
 T_MIN = 0.05  # [s] internal clamp of the step period so the timeline stays valid
 H_MIN_SPEED = 1e-3  # [m] F_v = T / max(H, 1 mm)
 VIOLATION_SCALE = 0.01  # [m] the doc's length scale of the reach, zmp and ground terms
@@ -100,6 +104,8 @@ class ReferenceConfig:
     stand_height: float = 0.200
     hip_x_offset: float = 0.0
     swing_profile: str = "seed"
+    hip_path: str = "seed"
+    preview_passes: int = 1
     zmp_margin: float = 0.0
     gravity: float = 9.81
     min_clearance: float = 0.015
@@ -157,11 +163,30 @@ def plan_one(params: Any, config: Any = None) -> dict[str, np.ndarray]:
     T = max(float(p[0]), T_MIN)
     tl = make_timeline(T, cfg)
     t = tl.t
-    g = float(cfg.gravity)
     if tl.n < 2:
         raise ValueError("n_steps must be >= 2 (the objectives use the steady steps 2..n)")
 
     hip = hip_path(t, p, tl, cfg)
+    if getattr(cfg, "hip_path", "seed") != "preview":
+        return _plan_on(hip, p, tl, cfg)
+    # The preview path: the pendulum's, then corrected by the multibody ZMP's error against the
+    # ZMP reference, summed over the passes (docs/gait_model.md, "Preview hip path").
+    xy = preview.preview_hip_xy(t, p, tl, cfg)
+    with_xy = lambda xy: tuple(
+        np.concatenate([a, b[:, 2:]], -1) for a, b in zip(xy, hip, strict=True)
+    )
+    pendulum = preview.zmp_reference(t, p, tl, cfg)
+    u = np.zeros((len(t), 2))
+    for _ in range(int(getattr(cfg, "preview_passes", 1))):
+        u = u - (_plan_on(with_xy(xy), p, tl, cfg)["zmp"] - pendulum)
+        xy = preview.preview_hip_xy(t, p, tl, cfg, correction=(t, u))
+    return _plan_on(with_xy(xy), p, tl, cfg)
+
+
+def _plan_on(hip: tuple[np.ndarray, ...], p: np.ndarray, tl, cfg) -> dict[str, np.ndarray]:
+    """`plan_one` for a given hip path (position, velocity, acceleration, each (K, 3))."""
+    t = tl.t
+    g = float(cfg.gravity)
     feet = [foot_path(t, side, p, tl, cfg) for side in ("left", "right")]
 
     # Jets: the path points at t + tau, Taylor-expanded to second order (exact derivatives at t).
@@ -253,8 +278,12 @@ def mid_swing_clearance(p: np.ndarray, cfg: Any) -> float:
 
 def violation_terms(p: np.ndarray, plan: dict[str, np.ndarray], cfg: Any) -> dict[str, float]:
     """The doc's constraint-violation terms (each >= 0, dimensionless) of one planned walk."""
-    width = PARAM_UPPER - PARAM_LOWER
-    bounds = np.sum((np.maximum(PARAM_LOWER - p, 0.0) + np.maximum(p - PARAM_UPPER, 0.0)) / width)
+    lower, upper = (
+        (PREVIEW_LOWER, PREVIEW_UPPER)
+        if getattr(cfg, "hip_path", "seed") == "preview"
+        else (PARAM_LOWER, PARAM_UPPER)
+    )
+    bounds = np.sum((np.maximum(lower - p, 0.0) + np.maximum(p - upper, 0.0)) / (upper - lower))
     q = plan["q"]
     lo, hi = robot.JOINT_LIMITS[:, 0], robot.JOINT_LIMITS[:, 1]
     excess = np.maximum(np.maximum(q - hi, lo - q), 0.0).max(0)  # (12,) worst per joint
