@@ -182,10 +182,11 @@ TORSO_INERTIA = np.array([3.08e-3, 2.88e-3, 1.59e-3]) * (TORSO_MASS / 1.04956)
 TOTAL_MASS = float(TORSO_MASS + 2 * LINK_MASSES.sum())
 
 # Height of the whole-body centre of mass above the hip midpoint, standing on both feet with
-# the ankles under the hips [m]: 30.6 mm at a hip-to-ankle height of 0.180 m (25.3 mm with
-# straight legs, 32.9 mm at 0.170 m; `whole_body_com` of these masses, tests/gait/test_preview.py).
-# The height of the preview hip path's pendulum (gait.preview) is FOOT_HEIGHT + Z2 + this.
-COM_ABOVE_HIP = 0.0306
+# the ankles under the hips [m]: 28.6 mm at a hip-to-ankle height of 0.180 m (33.4 mm at 0.160 m,
+# 23.2 mm with straight legs; the planner's bodies, tests/gait/test_preview.py). The height of
+# the preview hip path's pendulum (gait.preview) is FOOT_HEIGHT + Z2 + this; the multibody
+# correction takes up the rest.
+COM_ABOVE_HIP = 0.0286
 
 # Table 1 as published, for the model test (g); "thigh" lumps hip + thigh.
 SEED_TABLE1_MASSES = {

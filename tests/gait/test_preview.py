@@ -1,0 +1,183 @@
+"""The preview hip path (hip_path "preview"): the pendulum's closed form, its multibody
+correction, the NumPy reference, gradients and bad input."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import naogait_jax as ng
+from naogait_jax.gait import preview as PV
+from naogait_jax.gait import robot
+from naogait_jax.gait.params import PREVIEW_BOUNDS, check_params, param_bounds
+from naogait_jax.gait.plan import gait_timeline
+from naogait_jax.gait.trajectory import hip_position, sample_times, timeline
+
+LIPM_TOL = 1e-9  # [m] float64: the path's own ZMP against its reference, and the reference impl.
+SMALL = ng.GaitConfig(
+    n_steps=3, samples_per_step=16, start_samples=16, stop_samples=16, hip_path="preview"
+)
+FAST = ng.GaitParams(T=0.3, H=0.075, Z1=0.015, Z2=0.17, Y=0.11, Y1=0.0)
+unit = st.floats(0.0, 1.0)
+
+
+def _jets(f, t):
+    """f, f', f'' at the times t (K,) by forward-mode autodiff (each (K, ...))."""
+    one = jnp.ones(())
+    first = lambda s: jax.jvp(f, (s,), (one,))
+    jet = lambda ti: (lambda r: (r[0][0], r[0][1], r[1][1]))(jax.jvp(first, (ti,), (one,)))
+    return [np.asarray(a) for a in jax.vmap(jet)(t)]
+
+
+def _gait(u) -> ng.GaitParams:
+    lo, hi = (np.asarray(b.to_array()) for b in PREVIEW_BOUNDS)
+    return ng.GaitParams(*(lo + np.asarray(u) * (hi - lo)))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.tuples(*[unit] * 6), st.lists(unit, min_size=6, max_size=6))
+def test_pendulum_path_puts_its_zmp_on_the_reference_and_rests_at_both_ends(u, fracs):
+    """x - x''/w^2 = p(t) at any time (the cart-table ZMP is the reference), the path is at rest
+    at the walk's start and end, and C2 at the reference's knots (sample times fall on them)."""
+    with jax.enable_x64(True):
+        p = _gait(u)
+        tl = timeline(p, SMALL.replace(preview_passes=0))
+        lr = tl.hip_lipm
+        t = jnp.concatenate([jnp.asarray(fracs) * tl.t_end, lr.a[1:5], jnp.stack([0.0, tl.t_end])])
+        x, _, xdd = _jets(lambda s: PV.lipm_position(lr, s), t)
+        p_ref = np.asarray(jax.vmap(lambda s: PV.zmp_reference(lr, s))(t))
+        np.testing.assert_allclose(x - xdd / float(lr.omega) ** 2, p_ref, atol=LIPM_TOL)
+        _, v_ends, _ = _jets(lambda s: PV.lipm_position(lr, s), jnp.stack([0.0, tl.t_end]))
+        np.testing.assert_allclose(v_ends, 0.0, atol=LIPM_TOL)
+        # Left limits at the knots equal the values there (the evaluation takes the right side).
+        knots = lr.a[1:6]
+        left = _jets(lambda s: PV.lipm_position(lr, s), knots - 1e-9)
+        at = _jets(lambda s: PV.lipm_position(lr, s), knots)
+        for order, tol in enumerate((1e-9, 1e-7, 1e-3)):
+            np.testing.assert_allclose(left[order], at[order], atol=tol, err_msg=str(order))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_correction_is_the_rest_to_rest_pendulum_of_its_reference(seed):
+    """`lipm_correction` of any piecewise-linear reference u: c - c''/w^2 = u between and at its
+    knots, c' = 0 at both ends, and c continuous with its first two derivatives at the knots."""
+    rng = np.random.default_rng(seed)
+    with jax.enable_x64(True):
+        knots = jnp.asarray(np.cumsum(rng.uniform(0.005, 0.3, 30)))
+        u = jnp.asarray(rng.normal(0.0, 0.01, (30, 2)))
+        w = float(rng.uniform(4.0, 9.0))
+        c = PV.lipm_correction(knots, u, jnp.asarray(w))
+        f = lambda s: PV.correction_position(c, s)
+        t = jnp.asarray(np.sort(rng.uniform(float(knots[0]), float(knots[-1]), 20)))
+        t = jnp.concatenate([t, knots])
+        x, _, xdd = _jets(f, t)
+        u_t = np.stack([np.interp(t, knots, u[:, j]) for j in range(2)], -1)
+        np.testing.assert_allclose(x - xdd / w**2, u_t, atol=LIPM_TOL)
+        _, v_ends, _ = _jets(f, knots[jnp.asarray([0, -1])])
+        np.testing.assert_allclose(v_ends, 0.0, atol=LIPM_TOL)
+        left, at = _jets(f, knots[1:-1] - 1e-9), _jets(f, knots[1:-1])
+        for order, tol in enumerate((1e-9, 1e-7, 1e-3)):
+            np.testing.assert_allclose(left[order], at[order], atol=tol, err_msg=str(order))
+
+
+@pytest.mark.parametrize("passes", [0, 1])
+def test_hip_path_matches_the_numpy_reference(passes):
+    """The hip's path at every sample, and the scores, against `naogait_jax.reference`, whose
+    pendulum is a boundary-value solve (not the JAX closed form) and whose correction uses its
+    own multibody ZMP."""
+    from naogait_jax.reference import gait as ref
+
+    cfg = SMALL.replace(preview_passes=passes)
+    for p in (FAST, ng.GaitParams(0.7, 0.05, 0.02, 0.19, 0.08, 0.03)):
+        want = ref.plan_one(tuple(p), cfg)
+        with jax.enable_x64(True):
+            tl = gait_timeline(ng.GaitParams(*(jnp.asarray(v) for v in p)), cfg)
+            t = sample_times(tl, cfg)
+            np.testing.assert_allclose(t, want["t"], atol=1e-12)
+            got = np.asarray(jax.vmap(hip_position, in_axes=(None, 0))(tl, t))
+            ev = ng.evaluate_one(ng.GaitParams(*(jnp.asarray(v) for v in p)), cfg)
+        np.testing.assert_allclose(got, want["hip"], atol=LIPM_TOL)
+        objectives, violation = ref.evaluate_one(tuple(p), cfg)
+        np.testing.assert_allclose(np.asarray(ev.objectives), objectives, rtol=1e-6)
+        assert float(ev.violation) == pytest.approx(violation, rel=1e-6, abs=1e-9)
+
+
+def test_correction_brings_the_multibody_zmp_onto_the_reference():
+    """The legs are 43% of the mass: the pendulum's path leaves the multibody ZMP 30 mm off the
+    reference on a fast gait; one correction pass brings it within 10 mm, two closer still."""
+    errors = []
+    for passes in (0, 1, 2):
+        cfg = SMALL.replace(preview_passes=passes)
+        tl = gait_timeline(FAST, cfg)
+        t = sample_times(tl, cfg)
+        plan = ng.plan_gait(FAST, cfg)
+        ref = jax.vmap(PV.zmp_reference, in_axes=(None, 0))(tl.hip_lipm, t)
+        err = np.linalg.norm(np.asarray(plan.zmp - ref), axis=-1)[np.asarray(plan.steady)]
+        errors.append(err.mean())
+    assert errors[0] > 0.02
+    assert errors[1] < 0.01 and errors[1] < errors[0] / 3
+    assert errors[2] < errors[1]
+
+
+def test_gradients_match_central_differences():
+    """d(S, E)/d(T, H, Z2, Y, Y1) through the pendulum, the correction pass and the multibody
+    scores, against central differences (float64)."""
+    cfg = SMALL
+    x0 = np.asarray(FAST.to_array(), np.float64)
+    with jax.enable_x64(True):
+        f = lambda x: ng.evaluate_one(ng.GaitParams.from_array(x), cfg).objectives[:2]
+        jac = np.asarray(jax.jacrev(f)(jnp.asarray(x0)))
+        h = 1e-6
+        for i in (0, 1, 3, 4, 5):
+            e = np.zeros(6)
+            e[i] = h
+            fd = (np.asarray(f(jnp.asarray(x0 + e))) - np.asarray(f(jnp.asarray(x0 - e)))) / (2 * h)
+            np.testing.assert_allclose(jac[:, i], fd, rtol=1e-4, atol=1e-6, err_msg=str(i))
+
+
+def test_com_above_hip_is_the_standing_robots():
+    """robot.COM_ABOVE_HIP, the pendulum's height above the hip, against the whole-body centre
+    of mass of the model standing with its ankles under the hips at Z2 = 0.180 m."""
+    # A seed-path gait that stands still: no step length, lift or sway, Z2 = 0.180 m.
+    standing = ng.GaitParams(T=0.7, H=0.0, Z1=0.0, Z2=0.18, Y=0.0, Y1=0.0)
+    with jax.enable_x64(True):
+        plan = ng.plan_gait(standing, SMALL.replace(hip_path="seed"))
+    k = int(np.flatnonzero(np.asarray(plan.steady))[0])
+    m = ng.BODY_MASSES
+    com = (m[:, None] * np.asarray(plan.com[k])).sum(0) / m.sum() - np.asarray(plan.hip[k])
+    assert abs(com[0]) < 0.01 and abs(com[1]) < 1e-9
+    assert com[2] == pytest.approx(robot.COM_ABOVE_HIP, abs=5e-4)
+
+
+def test_float32_population_is_finite_and_preview_bounds_apply():
+    """A float32 population over the preview bounds scores without NaN; a gait just outside
+    them is flagged by the bounds term, one inside is not."""
+    rng = np.random.default_rng(0)
+    lo, hi = (np.asarray(b.to_array()) for b in PREVIEW_BOUNDS)
+    x = rng.uniform(lo, hi, (16, 6)).astype(np.float32)
+    x[0] = lo
+    x[1] = hi
+    ev = ng.evaluate(ng.GaitParams.from_array(jnp.asarray(x)), SMALL)
+    assert np.all(np.isfinite(np.asarray(ev.objectives))) and not np.any(np.isnan(ev.violation))
+    inside = ng.evaluate_one(FAST, SMALL).diagnostics["bounds"]
+    outside = ng.evaluate_one(FAST._replace(T=0.2), SMALL).diagnostics["bounds"]
+    seed_family = ng.evaluate_one(FAST, SMALL.replace(hip_path="seed")).diagnostics["bounds"]
+    assert float(inside) == 0.0 and float(outside) > 0.0 and float(seed_family) > 0.0
+
+
+def test_bad_configs_and_parameters_raise():
+    with pytest.raises(ValueError, match="hip_path"):
+        ng.GaitConfig(hip_path="lipm")
+    with pytest.raises(ValueError, match="preview_passes"):
+        ng.GaitConfig(hip_path="preview", preview_passes=-1)
+    with pytest.raises(ValueError, match="T = "):
+        check_params(FAST._replace(T=0.2), SMALL)
+    check_params(FAST, SMALL)
+    with pytest.raises(ValueError, match="T = "):
+        check_params(FAST, SMALL.replace(hip_path="seed"))  # T = 0.3 s: the thesis' T >= 0.5
+    assert param_bounds(SMALL) is PREVIEW_BOUNDS
