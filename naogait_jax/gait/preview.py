@@ -143,8 +143,16 @@ def lipm_ramps(
     return LipmRamps(p0, a, D, dp, omega, jnp.stack([c_start, c_end]), t_end)
 
 
+def _held(t: Array, t0, t1) -> Array:
+    """t clipped to [t0, t1], with derivative 1 at both ends (jnp.clip's is 1/2 there, and the
+    walk's first and last samples fall on them)."""
+    return jnp.where(t > t1, t1, jnp.where(t < t0, t0, t))
+
+
 def lipm_position(lr: LipmRamps, t: Array) -> Array:
-    """(2,) hip (x, y) at time t [s]: the bounded LIPM path of the ramps, at rest at both ends."""
+    """(2,) hip (x, y) at time t [s]: the bounded LIPM path of the ramps, at rest at both ends
+    and held there outside [0, t_end] (the rest terms grow without bound beyond them)."""
+    t = _held(t, 0.0, lr.t_end)
     w = lr.omega
     rest = lr.rest[0] * jnp.exp(-w * t) + lr.rest[1] * jnp.exp(-w * (lr.t_end - t))
     return _ramps_sum(t, lr.p0, lr.a, lr.D, lr.dp, w) + rest
@@ -207,7 +215,8 @@ def lipm_correction(t: Array, u: Array, omega: Array) -> LipmCorrection:
 
 
 def correction_position(c: LipmCorrection, t: Array) -> Array:
-    """(2,) the correction's (x, y) at time t [s]."""
+    """(2,) the correction's (x, y) at time t [s], held outside its first and last knots."""
+    t = _held(t, c.t[0], c.t[-1])
     i = piece_index(c.t, t)
     s = t - c.t[i]
     ws = c.omega * s

@@ -181,3 +181,13 @@ def test_bad_configs_and_parameters_raise():
     with pytest.raises(ValueError, match="T = "):
         check_params(FAST, SMALL.replace(hip_path="seed"))  # T = 0.3 s: the thesis' T >= 0.5
     assert param_bounds(SMALL) is PREVIEW_BOUNDS
+
+
+def test_path_holds_its_final_pose_after_the_walk():
+    """The simulator plans past t_end (shorter walks of a batch hold their final pose): the hip
+    stays where the walk ended, it does not follow the rest terms' growing exponential."""
+    tl = gait_timeline(FAST, SMALL)
+    t_end = float(tl.t_end)
+    end = np.asarray(hip_position(tl, jnp.asarray(t_end)))
+    later = np.asarray(jax.vmap(hip_position, in_axes=(None, 0))(tl, t_end + jnp.arange(1.0, 4.0)))
+    np.testing.assert_allclose(later, np.broadcast_to(end, later.shape), atol=1e-6)
