@@ -19,7 +19,7 @@ from naogait_jax.gait import robot
 from naogait_jax.gait.dynamics import walk_dynamics
 from naogait_jax.gait.kinematics import _leg_ik_core
 from naogait_jax.gait.params import DEFAULT_CONFIG, GaitConfig, GaitParams, check_params
-from naogait_jax.gait.preview import lipm_correction, zmp_reference
+from naogait_jax.gait.preview import lipm_path, zmp_reference
 from naogait_jax.gait.trajectory import (
     Timeline,
     ankle_positions,
@@ -90,7 +90,7 @@ def gait_timeline(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Ti
     for _ in range(config.preview_passes):
         zmp = jax.vmap(walk_state_on, in_axes=(None, 0, None))(tl, times, config).zmp
         u = u - (zmp - pendulum)
-        tl = tl._replace(hip_correction=lipm_correction(times, u, tl.hip_lipm.omega))
+        tl = tl._replace(hip_correction=lipm_path(times, u, tl.hip_lipm.omega))
     return tl
 
 

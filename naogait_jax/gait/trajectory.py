@@ -24,11 +24,11 @@ from naogait_jax.gait.polynomials import (
     swing_progress,
 )
 from naogait_jax.gait.preview import (
-    LipmCorrection,
-    LipmRamps,
-    correction_position,
+    LipmPath,
+    lipm_omega,
+    lipm_path,
     lipm_position,
-    lipm_ramps,
+    zmp_reference_knots,
 )
 
 Array = jnp.ndarray
@@ -50,8 +50,8 @@ class Timeline(NamedTuple):
     hip_z: tuple[Array, ...]  # knots (t, p, v, a) of the hip height
     share_t0: Array  # (n+2,) starts of the load-share transitions [s]
     share_t1: Array  # (n+2,) their ends [s]
-    hip_lipm: LipmRamps | None = None  # hip_path "preview": the (x, y) path; hip_x, hip_y unused
-    hip_correction: LipmCorrection | None = None  # "preview": its multibody correction
+    hip_lipm: LipmPath | None = None  # hip_path "preview": the (x, y) path; hip_x, hip_y unused
+    hip_correction: LipmPath | None = None  # "preview": its multibody correction
 
 
 def walk_end_time(T: float, config: GaitConfig) -> float:
@@ -141,7 +141,8 @@ def timeline(params: GaitParams, config: GaitConfig) -> Timeline:
     share_t1 = jnp.concatenate([f(Ts)[None], t_k[1:], t_end[None]])
     hip_lipm = None
     if config.hip_path == "preview":
-        hip_lipm = lipm_ramps(t_k, T, T1, t_end, x1, Y, Y1, Z2, config)
+        knots = zmp_reference_knots(t_k, T1, t_end, x1, Y, Y1, config)
+        hip_lipm = lipm_path(*knots, lipm_omega(Z2, config.gravity))
     return Timeline(
         T=T,
         T1=T1,
@@ -165,7 +166,7 @@ def hip_position(tl: Timeline, t: Array) -> Array:
     if tl.hip_lipm is not None:
         xy = lipm_position(tl.hip_lipm, t)
         if tl.hip_correction is not None:
-            xy = xy + correction_position(tl.hip_correction, t)
+            xy = xy + lipm_position(tl.hip_correction, t)
         return jnp.stack([xy[0], xy[1], z])
     x = piecewise_quintic(t, *tl.hip_x)
     y = piecewise_quintic(t, *tl.hip_y)

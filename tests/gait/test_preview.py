@@ -42,37 +42,45 @@ def _gait(u) -> ng.GaitParams:
 @given(st.tuples(*[unit] * 6), st.lists(unit, min_size=6, max_size=6))
 def test_pendulum_path_puts_its_zmp_on_the_reference_and_rests_at_both_ends(u, fracs):
     """x - x''/w^2 = p(t) at any time (the cart-table ZMP is the reference), the path is at rest
-    at the walk's start and end, and C2 at the reference's knots (sample times fall on them)."""
+    at the walk's start and end, and C2 at the reference's knots (sample times fall on them);
+    the reference is on the doc's points: step 2's stance sole (the right, at x = H) at its mid
+    single support, between the ankles at the start and the end."""
     with jax.enable_x64(True):
         p = _gait(u)
         tl = timeline(p, SMALL.replace(preview_passes=0))
         lr = tl.hip_lipm
-        t = jnp.concatenate([jnp.asarray(fracs) * tl.t_end, lr.a[1:5], jnp.stack([0.0, tl.t_end])])
+        t = jnp.concatenate([jnp.asarray(fracs) * tl.t_end, lr.t[1:6], jnp.stack([0.0, tl.t_end])])
         x, _, xdd = _jets(lambda s: PV.lipm_position(lr, s), t)
         p_ref = np.asarray(jax.vmap(lambda s: PV.zmp_reference(lr, s))(t))
         np.testing.assert_allclose(x - xdd / float(lr.omega) ** 2, p_ref, atol=LIPM_TOL)
         _, v_ends, _ = _jets(lambda s: PV.lipm_position(lr, s), jnp.stack([0.0, tl.t_end]))
         np.testing.assert_allclose(v_ends, 0.0, atol=LIPM_TOL)
         # Left limits at the knots equal the values there (the evaluation takes the right side).
-        knots = lr.a[1:6]
+        knots = lr.t[1:6]
         left = _jets(lambda s: PV.lipm_position(lr, s), knots - 1e-9)
         at = _jets(lambda s: PV.lipm_position(lr, s), knots)
         for order, tol in enumerate((1e-9, 1e-7, 1e-3)):
             np.testing.assert_allclose(left[order], at[order], atol=tol, err_msg=str(order))
+        mid2 = tl.step_start[1] + 0.5 * tl.T1
+        want = [float(p.H) + robot.sole_center("right")[0], -0.5 * float(p.Y)]
+        np.testing.assert_allclose(PV.zmp_reference(lr, mid2), want, atol=1e-12)
+        np.testing.assert_allclose(PV.zmp_reference(lr, jnp.asarray(0.0)), [0.0, 0.0], atol=1e-12)
+        end = PV.zmp_reference(lr, tl.t_end)
+        np.testing.assert_allclose(end, [SMALL.n_steps * float(p.H), 0.0], atol=1e-12)
 
 
 @settings(max_examples=20, deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_correction_is_the_rest_to_rest_pendulum_of_its_reference(seed):
-    """`lipm_correction` of any piecewise-linear reference u: c - c''/w^2 = u between and at its
+    """`lipm_path` of any piecewise-linear reference u: c - c''/w^2 = u between and at its
     knots, c' = 0 at both ends, and c continuous with its first two derivatives at the knots."""
     rng = np.random.default_rng(seed)
     with jax.enable_x64(True):
         knots = jnp.asarray(np.cumsum(rng.uniform(0.005, 0.3, 30)))
         u = jnp.asarray(rng.normal(0.0, 0.01, (30, 2)))
         w = float(rng.uniform(4.0, 9.0))
-        c = PV.lipm_correction(knots, u, jnp.asarray(w))
-        f = lambda s: PV.correction_position(c, s)
+        c = PV.lipm_path(knots, u, jnp.asarray(w))
+        f = lambda s: PV.lipm_position(c, s)
         t = jnp.asarray(np.sort(rng.uniform(float(knots[0]), float(knots[-1]), 20)))
         t = jnp.concatenate([t, knots])
         x, _, xdd = _jets(f, t)
