@@ -130,7 +130,7 @@ class GaitConfig:
     hip_x_offset: float = 0.0
     swing_profile: str = "seed"
     hip_path: str = "seed"
-    preview_passes: int = 1
+    preview_passes: int = 2
     zmp_margin: float = 0.0
     gravity: float = 9.81
     min_clearance: float = 0.015

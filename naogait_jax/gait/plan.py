@@ -24,6 +24,7 @@ from naogait_jax.gait.trajectory import (
     Timeline,
     ankle_positions,
     contacts,
+    correction_knots,
     hip_position,
     load_share,
     rate_grid_length,
@@ -59,7 +60,7 @@ class WalkState(NamedTuple):
 
 def _joint_path(tl: Timeline, t: Array, config: GaitConfig):
     """Joint angles (12,) and torso origin (3,) at time t; aux: reach (2,), hip, ankles."""
-    hip = hip_position(tl, t)
+    hip = hip_position(tl, t, config)
     ankles = ankle_positions(tl, t, config)
     torso = hip + jnp.asarray([0.0, 0.0, robot.HIP_OFFSET_Z], hip.dtype)
     qs, miss = [], []
@@ -77,20 +78,22 @@ def gait_timeline(params: GaitParams, config: GaitConfig = DEFAULT_CONFIG) -> Ti
 
     The pendulum's hip path puts the cart-table ZMP on the reference, not the multibody ZMP of
     the 13 bodies (the legs carry 43% of the mass). Each of `config.preview_passes` passes plans
-    the walk on the sample grid, takes the multibody ZMP's error against the reference there,
-    and adds the LIPM response to minus that error (summed over the passes) to the hip's path:
-    Kajita's dynamics filter, in closed form (docs/gait_model.md, "Preview hip path").
+    the walk on every other sample (`trajectory.correction_knots`), takes the multibody ZMP's
+    error against the reference there, and adds the LIPM response to minus that error (summed
+    over the passes) to the hip's path: Kajita's dynamics filter, in closed form
+    (docs/gait_model.md, "Preview hip path").
     """
     tl = timeline(params, config)
     if tl.hip_lipm is None or config.preview_passes == 0:
         return tl
-    times = sample_times(tl, config)
+    times = sample_times(tl, config)[correction_knots(config)]
     u = jnp.zeros(times.shape + (2,), tl.T.dtype)
     pendulum = jax.vmap(lambda t: zmp_reference(tl.hip_lipm, t))(times)
     for _ in range(config.preview_passes):
         zmp = jax.vmap(walk_state_on, in_axes=(None, 0, None))(tl, times, config).zmp
         u = u - (zmp - pendulum)
-        tl = tl._replace(hip_correction=lipm_path(times, u, tl.hip_lipm.omega))
+        # Held from the end on (`trajectory.sample_index` is K after it).
+        tl = tl._replace(hip_correction=lipm_path(times, u, tl.hip_lipm.omega, 0.0))
     return tl
 
 

@@ -79,17 +79,27 @@ def zmp_reference_knots(
     return t, p
 
 
+HOLD_AFTER = 1e-3  # [s] after the last knot, the pendulum path holds still
+
+
 class LipmPath(NamedTuple):
     """The rest-to-rest pendulum path (x, y) of a piecewise-linear reference u through K knots,
     stored per knot so that a sample evaluates one interval:
-    on [t_i, t_i+1), c(t) = u_i + m_i s + A_i cosh(w s) + B_i sinh(w s), s = t - t_i."""
+    on [t_i, t_i+1), c(t) = u_i + m_i s + a_i exp(w s) + b_i exp(-w s), s = t - t_i.
 
-    t: Array  # (K,) knots [s], increasing
-    u: Array  # (K, 2) reference at the knots [m]
-    m: Array  # (K, 2) its slope on the segment from each knot (0 on the last) [m/s]
-    A: Array  # (K, 2) [m]
-    B: Array  # (K, 2) [m]
+    One row of `rows` a knot, [u_x, u_y, m_x, m_y, a_x, a_y, b_x, b_y]: a sample gathers one row
+    (six gathers of (2,) rows cost a quarter of a whole gait's scoring on the CPU)."""
+
+    t: Array  # (K+1,) knots [s], increasing; the last starts the hold
+    rows: (
+        Array  # (K+1, 8): reference [m], its slope from the knot on (0 on the last) [m/s], a, b [m]
+    )
     omega: Array  # () [1/s]
+
+    @property
+    def u(self) -> Array:
+        """(K, 2) the reference at the knots [m]."""
+        return self.rows[:, 0:2]
 
 
 def _decayed_sums(decay: Array, x: Array) -> Array:
@@ -98,9 +108,12 @@ def _decayed_sums(decay: Array, x: Array) -> Array:
     return jax.lax.associative_scan(combine, (decay, x))[1]
 
 
-def lipm_path(t: Array, u: Array, omega: Array) -> LipmPath:
+def lipm_path(t: Array, u: Array, omega: Array, hold_after: Array | float = HOLD_AFTER) -> LipmPath:
     """The bounded LIPM path c - c''/w^2 = u of a piecewise-linear reference u (K, 2) through
-    knots t (K,) [s] (held constant outside them), at rest at the first and the last knot.
+    knots t (K,) [s] (held constant outside them), at rest at the first and the last knot, and
+    held still from `hold_after` [s] after the last (a (K+1)-th knot, whose row has no slope
+    and no exponentials: evaluating it needs no clipping of t, which would cost a quarter of a
+    gait's scoring under the nested derivatives; the hold's velocity step is ~1e-5 m/s).
 
     Its knot values come from two exponentially decayed sums of the slope changes dm_j:
     c(t_i) = u_i + (F_i + G_i) / 2w with F_i = sum_{j <= i} dm_j exp(-w (t_i - t_j)) and
@@ -125,7 +138,17 @@ def lipm_path(t: Array, u: Array, omega: Array) -> LipmPath:
     eb = jnp.exp(-omega * (t[-1] - t))[:, None]
     value = value + a * ea + b * eb
     slope = slope - omega * a * ea + omega * b * eb
-    return LipmPath(t, u, m, value - u, (slope - m) / omega, omega)
+    A, B = value - u, (slope - m) / omega  # of cosh(w s) and sinh(w s)
+    rows = jnp.concatenate([u, m, 0.5 * (A + B), 0.5 * (A - B)], axis=1)
+    hold_t = t[-1] + hold_after
+    end = _row_position(rows[-1], hold_after, omega)
+    hold = jnp.concatenate([end, jnp.zeros((6,), rows.dtype)])
+    return LipmPath(jnp.concatenate([t, hold_t[None]]), jnp.concatenate([rows, hold[None]]), omega)
+
+
+def _row_position(r: Array, s: Array, omega: Array) -> Array:
+    e = jnp.exp(omega * s)  # one exponential for both
+    return r[0:2] + r[2:4] * s + r[4:6] * e + r[6:8] / e
 
 
 def _held(t: Array, t0, t1) -> Array:
@@ -134,19 +157,19 @@ def _held(t: Array, t0, t1) -> Array:
     return jnp.where(t > t1, t1, jnp.where(t < t0, t0, t))
 
 
-def lipm_position(c: LipmPath, t: Array) -> Array:
-    """(2,) the path's (x, y) at time t [s], held outside its first and last knots (beyond them
-    the interval's exponentials would grow without bound)."""
-    t = _held(t, c.t[0], c.t[-1])
-    i = piece_index(c.t, t)
-    s = t - c.t[i]
-    e = jnp.exp(c.omega * s)  # one exponential for cosh and sinh
-    inv = 1.0 / e
-    return c.u[i] + c.m[i] * s + 0.5 * ((c.A[i] + c.B[i]) * e + (c.A[i] - c.B[i]) * inv)
+def lipm_position(c: LipmPath, t: Array, i: Array | None = None) -> Array:
+    """(2,) the path's (x, y) at time t >= its first knot [s] (still after its hold knot).
+    i: the interval of t if the caller knows it (int32; a neighbour of it is as good at a
+    knot), else found by a search."""
+    if i is None:
+        i = piece_index(c.t, t)
+    return _row_position(c.rows[i], t - c.t[i], c.omega)
 
 
 def zmp_reference(c: LipmPath, t: Array) -> Array:
-    """(2,) the reference u(t) [m] the path was solved for (its cart-table ZMP), at time t."""
-    t = _held(t, c.t[0], c.t[-1])
+    """(2,) the reference u(t) [m] the path was solved for (its cart-table ZMP), at a time t
+    between its first and last knot (not the hold's)."""
+    t = _held(t, c.t[0], c.t[-2])
     i = piece_index(c.t, t)
-    return c.u[i] + c.m[i] * (t - c.t[i])
+    r = c.rows[i]
+    return r[0:2] + r[2:4] * (t - c.t[i])

@@ -160,13 +160,20 @@ def timeline(params: GaitParams, config: GaitConfig) -> Timeline:
     )
 
 
-def hip_position(tl: Timeline, t: Array) -> Array:
-    """(3,) world position of the hip midpoint at time t [m]."""
+def hip_position(tl: Timeline, t: Array, config: GaitConfig | None = None) -> Array:
+    """(3,) world position of the hip midpoint at time t [m] (config: needed with a preview
+    path's correction, whose knots are on the sample grid)."""
     z = piecewise_quintic(t, *tl.hip_z) + robot.FOOT_HEIGHT
     if tl.hip_lipm is not None:
         xy = lipm_position(tl.hip_lipm, t)
         if tl.hip_correction is not None:
-            xy = xy + lipm_position(tl.hip_correction, t)
+            if config is None:
+                raise ValueError("hip_position: a corrected preview path needs its GaitConfig")
+            # Its interval from the sample grid's arithmetic, not a search of its K/2 knots
+            # (a compare per knot and sample would cost more than the rest of the hip path).
+            table = jnp.asarray(_knot_of_sample(config))
+            i = table[sample_index(tl, t, config)]
+            xy = xy + lipm_position(tl.hip_correction, t, i)
         return jnp.stack([xy[0], xy[1], z])
     x = piecewise_quintic(t, *tl.hip_x)
     y = piecewise_quintic(t, *tl.hip_y)
@@ -238,6 +245,47 @@ def sample_time(tl: Timeline, k: Array, config: GaitConfig) -> Array:
     t_n = tl.step_start[n]
     t_stop = t_n + f(k - S0 - n * sps) / config.stop_samples * (tl.t_end - t_n)
     return jnp.where(k < S0, t_start, jnp.where(k < S0 + n * sps, t_step, t_stop))
+
+
+def sample_index(tl: Timeline, t: Array, config: GaitConfig) -> Array:
+    """int32 index k of the last sample at or before time t [s] on the walk's grid (0 before
+    it; K after its end), by `sample_time`'s arithmetic
+    inverted. A time on a sample may come out one below it by rounding: the interval before,
+    whose formula meets the next one there."""
+    dtype = tl.T.dtype
+    S0, sps, n = config.start_samples, config.samples_per_step, config.n_steps
+    t = jnp.asarray(t, dtype)
+    t_n = tl.step_start[n]
+    f = jnp.where(
+        t < config.start_duration,
+        t * (S0 / config.start_duration),
+        jnp.where(
+            t < t_n,
+            S0 + (t - config.start_duration) / tl.T * sps,
+            S0 + n * sps + (t - t_n) / (tl.t_end - t_n) * config.stop_samples,
+        ),
+    )
+    k = jnp.clip(jnp.floor(f), 0, config.n_samples - 1).astype(jnp.int32)
+    return jnp.where(t > tl.t_end, config.n_samples, k)
+
+
+CORRECTION_STRIDE = 2  # samples from one knot of a preview path's correction to the next
+
+
+def correction_knots(config: GaitConfig) -> np.ndarray:
+    """Indices of the samples a preview path's multibody correction is taken at: every
+    CORRECTION_STRIDE-th and the last (the correction rests there). A pass then costs the plan
+    of these samples only, for a ZMP error 0.1-0.6 mm larger than with every sample."""
+    k = config.n_samples
+    return np.unique(np.r_[0:k:CORRECTION_STRIDE, k - 1])
+
+
+def _knot_of_sample(config: GaitConfig) -> np.ndarray:
+    """(K+1,) int32 static: the correction interval that starts at or before each sample, and
+    for `sample_index` K its hold."""
+    knots = correction_knots(config)
+    k = np.searchsorted(knots, np.arange(config.n_samples), side="right") - 1
+    return np.append(k, len(knots)).astype(np.int32)
 
 
 def _steady_samples(config: GaitConfig) -> tuple[int, int]:

@@ -105,7 +105,7 @@ class ReferenceConfig:
     hip_x_offset: float = 0.0
     swing_profile: str = "seed"
     hip_path: str = "seed"
-    preview_passes: int = 1
+    preview_passes: int = 2
     zmp_margin: float = 0.0
     gravity: float = 9.81
     min_clearance: float = 0.015
@@ -175,11 +175,13 @@ def plan_one(params: Any, config: Any = None) -> dict[str, np.ndarray]:
     with_xy = lambda xy: tuple(
         np.concatenate([a, b[:, 2:]], -1) for a, b in zip(xy, hip, strict=True)
     )
-    pendulum = preview.zmp_reference(t, p, tl, cfg)
-    u = np.zeros((len(t), 2))
-    for _ in range(int(getattr(cfg, "preview_passes", 1))):
-        u = u - (_plan_on(with_xy(xy), p, tl, cfg)["zmp"] - pendulum)
-        xy = preview.preview_hip_xy(t, p, tl, cfg, correction=(t, u))
+    # The correction's knots: every other sample, and the last.
+    knots = np.unique(np.concatenate([np.arange(0, len(t), 2), [len(t) - 1]]))
+    pendulum = preview.zmp_reference(t, p, tl, cfg)[knots]
+    u = np.zeros((len(knots), 2))
+    for _ in range(int(getattr(cfg, "preview_passes", 2))):
+        u = u - (_plan_on(with_xy(xy), p, tl, cfg)["zmp"][knots] - pendulum)
+        xy = preview.preview_hip_xy(t, p, tl, cfg, correction=(t[knots], u))
     return _plan_on(with_xy(xy), p, tl, cfg)
 
 

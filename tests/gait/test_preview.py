@@ -107,7 +107,7 @@ def test_hip_path_matches_the_numpy_reference(passes):
             tl = gait_timeline(ng.GaitParams(*(jnp.asarray(v) for v in p)), cfg)
             t = sample_times(tl, cfg)
             np.testing.assert_allclose(t, want["t"], atol=1e-12)
-            got = np.asarray(jax.vmap(hip_position, in_axes=(None, 0))(tl, t))
+            got = np.asarray(jax.vmap(hip_position, in_axes=(None, 0, None))(tl, t, cfg))
             ev = ng.evaluate_one(ng.GaitParams(*(jnp.asarray(v) for v in p)), cfg)
         np.testing.assert_allclose(got, want["hip"], atol=LIPM_TOL)
         objectives, violation = ref.evaluate_one(tuple(p), cfg)
@@ -196,6 +196,8 @@ def test_path_holds_its_final_pose_after_the_walk():
     stays where the walk ended, it does not follow the rest terms' growing exponential."""
     tl = gait_timeline(FAST, SMALL)
     t_end = float(tl.t_end)
-    end = np.asarray(hip_position(tl, jnp.asarray(t_end)))
-    later = np.asarray(jax.vmap(hip_position, in_axes=(None, 0))(tl, t_end + jnp.arange(1.0, 4.0)))
+    end = np.asarray(hip_position(tl, jnp.asarray(t_end), SMALL))
+    later = np.asarray(
+        jax.vmap(hip_position, in_axes=(None, 0, None))(tl, t_end + jnp.arange(1.0, 4.0), SMALL)
+    )
     np.testing.assert_allclose(later, np.broadcast_to(end, later.shape), atol=1e-6)
