@@ -63,12 +63,15 @@ SEED_TABLE5_OBJECTIVES = {"S_mm": 211.54, "E_Nmm": 5801.3, "F_v": 0.007}
 
 # The fast-walking preset, the bounds of hip_path "preview" (docs/gait_model.md): steps down to
 # 0.25 s and lengths up to 0.10 m (NAO walking engines: 0.23-0.25 s, 0.04-0.08 m); hips down to
-# 0.160 m, since a long step needs bent knees; Y the ZMP reference's peak-to-peak lateral shift
-# (0.10 + 2 x 5.6 mm = 0.1112 m puts it on the sole centres, whose inner edges are 22 mm apart)
-# and Y1 its forward roll within the stance sole in single support.
+# 0.160 m, since a long step needs bent knees. Y is the ZMP reference's peak-to-peak lateral
+# shift (0.10 + 2 x 5.6 mm = 0.1112 m puts it on the sole centres): 0.09-0.12 m keeps it within
+# 10.6 mm inward and 4.4 mm outward of them; Y1 its forward roll within the stance sole in single
+# support, at most 10 mm behind or ahead of the centre. (Insets of up to 26 mm, Y from 0.06 m and
+# Y1 from -0.02 to 0.04 m, let the front trade its ZMP margin for energy: its median ZMP error
+# was 12.2 mm against 6.9 mm with these; docs/results.md.)
 PREVIEW_BOUNDS: tuple[GaitParams, GaitParams] = (
-    GaitParams(T=0.25, H=0.0, Z1=0.0, Z2=0.160, Y=0.060, Y1=-0.020),
-    GaitParams(T=1.0, H=0.100, Z1=0.020, Z2=0.2029, Y=0.120, Y1=0.040),
+    GaitParams(T=0.25, H=0.0, Z1=0.0, Z2=0.160, Y=0.090, Y1=-0.010),
+    GaitParams(T=1.0, H=0.100, Z1=0.020, Z2=0.2029, Y=0.120, Y1=0.020),
 )
 """(lower, upper) bounds of the parameters with hip_path "preview", SI units."""
 

@@ -70,8 +70,8 @@ PARAM_NAMES: tuple[str, ...] = ("T", "H", "Z1", "Z2", "Y", "Y1")
 PARAM_LOWER = np.array([0.5, 0.0, 0.0, 0.180, 0.0, -0.050])  # seed §3.1, SI
 PARAM_UPPER = np.array([1.0, 0.312, 0.020, robot.LEG_LENGTH, 0.100, 0.050])
 # The doc's fast-walking bounds of hip_path "preview".
-PREVIEW_LOWER = np.array([0.25, 0.0, 0.0, 0.160, 0.060, -0.020])
-PREVIEW_UPPER = np.array([1.0, 0.100, 0.020, robot.LEG_LENGTH, 0.120, 0.040])
+PREVIEW_LOWER = np.array([0.25, 0.0, 0.0, 0.160, 0.090, -0.010])
+PREVIEW_UPPER = np.array([1.0, 0.100, 0.020, robot.LEG_LENGTH, 0.120, 0.020])
 T_MIN = 0.05  # [s] internal clamp of the step period so the timeline stays valid
 H_MIN_SPEED = 1e-3  # [m] F_v = T / max(H, 1 mm)
 VIOLATION_SCALE = 0.01  # [m] the doc's length scale of the reach, zmp and ground terms

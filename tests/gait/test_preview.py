@@ -101,7 +101,7 @@ def test_hip_path_matches_the_numpy_reference(passes):
     from naogait_jax.reference import gait as ref
 
     cfg = SMALL.replace(preview_passes=passes)
-    for p in (FAST, ng.GaitParams(0.7, 0.05, 0.02, 0.19, 0.08, 0.03)):
+    for p in (FAST, ng.GaitParams(0.7, 0.05, 0.02, 0.19, 0.095, 0.015)):
         want = ref.plan_one(tuple(p), cfg)
         with jax.enable_x64(True):
             tl = gait_timeline(ng.GaitParams(*(jnp.asarray(v) for v in p)), cfg)
