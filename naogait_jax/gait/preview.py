@@ -87,19 +87,12 @@ class LipmPath(NamedTuple):
     stored per knot so that a sample evaluates one interval:
     on [t_i, t_i+1), c(t) = u_i + m_i s + a_i exp(w s) + b_i exp(-w s), s = t - t_i.
 
-    One row of `rows` a knot, [u_x, u_y, m_x, m_y, a_x, a_y, b_x, b_y]: a sample gathers one row
-    (six gathers of (2,) rows cost a quarter of a whole gait's scoring on the CPU)."""
+    One row of `rows` a knot, [u_x, u_y, m_x, m_y, a_x, a_y, b_x, b_y]: a sample gathers one row.
+    """
 
     t: Array  # (K+1,) knots [s], increasing; the last starts the hold
-    rows: (
-        Array  # (K+1, 8): reference [m], its slope from the knot on (0 on the last) [m/s], a, b [m]
-    )
+    rows: Array  # (K+1, 8): u [m], its slope from the knot on (0 from the last) [m/s], a, b [m]
     omega: Array  # () [1/s]
-
-    @property
-    def u(self) -> Array:
-        """(K, 2) the reference at the knots [m]."""
-        return self.rows[:, 0:2]
 
 
 def _decayed_sums(decay: Array, x: Array) -> Array:
@@ -147,6 +140,7 @@ def lipm_path(t: Array, u: Array, omega: Array, hold_after: Array | float = HOLD
 
 
 def _row_position(r: Array, s: Array, omega: Array) -> Array:
+    """(2,) one knot's interval formula at local time s [s]."""
     e = jnp.exp(omega * s)  # one exponential for both
     return r[0:2] + r[2:4] * s + r[4:6] * e + r[6:8] / e
 

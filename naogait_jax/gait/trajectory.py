@@ -249,9 +249,8 @@ def sample_time(tl: Timeline, k: Array, config: GaitConfig) -> Array:
 
 def sample_index(tl: Timeline, t: Array, config: GaitConfig) -> Array:
     """int32 index k of the last sample at or before time t [s] on the walk's grid (0 before
-    it; K after its end), by `sample_time`'s arithmetic
-    inverted. A time on a sample may come out one below it by rounding: the interval before,
-    whose formula meets the next one there."""
+    it; K after its end), by `sample_time`'s arithmetic inverted. A time on a sample may come
+    out one below it by rounding: the interval before, whose formula meets the next one there."""
     dtype = tl.T.dtype
     S0, sps, n = config.start_samples, config.samples_per_step, config.n_steps
     t = jnp.asarray(t, dtype)
@@ -275,7 +274,8 @@ CORRECTION_STRIDE = 2  # samples from one knot of a preview path's correction to
 def correction_knots(config: GaitConfig) -> np.ndarray:
     """Indices of the samples a preview path's multibody correction is taken at: every
     CORRECTION_STRIDE-th and the last (the correction rests there). A pass then costs the plan
-    of these samples only, for a ZMP error 0.1-0.6 mm larger than with every sample."""
+    of these samples only, for a ZMP error 0.6-1.0 mm larger than with every sample (a
+    0.25 m/s gait, one or two passes; docs/gait_model.md)."""
     k = config.n_samples
     return np.unique(np.r_[0:k:CORRECTION_STRIDE, k - 1])
 

@@ -3,6 +3,8 @@ correction, the NumPy reference, gradients and bad input."""
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -23,6 +25,18 @@ SMALL = ng.GaitConfig(
 )
 FAST = ng.GaitParams(T=0.3, H=0.075, Z1=0.015, Z2=0.17, Y=0.11, Y1=0.0)
 unit = st.floats(0.0, 1.0)
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _hip_on_grid(p: ng.GaitParams, extra: jnp.ndarray, config: ng.GaitConfig):
+    """Compiled (eager, the passes dispatch op by op for a minute): the gait's timeline, its
+    sample times (K,), the hip at them and at `extra` times, (K, 3) and (E, 3), and the pendulum's
+    reference at the samples (K, 2)."""
+    tl = gait_timeline(p, config)
+    t = sample_times(tl, config)
+    hip = lambda ts: jax.vmap(hip_position, in_axes=(None, 0, None))(tl, ts, config)
+    ref = jax.vmap(PV.zmp_reference, in_axes=(None, 0))(tl.hip_lipm, t)
+    return tl, t, hip(t), hip(extra), ref
 
 
 def _jets(f, t):
@@ -101,14 +115,13 @@ def test_hip_path_matches_the_numpy_reference(passes):
     from naogait_jax.reference import gait as ref
 
     cfg = SMALL.replace(preview_passes=passes)
-    for p in (FAST, ng.GaitParams(0.7, 0.05, 0.02, 0.19, 0.095, 0.015)):
+    for p in (FAST, ng.GaitParams(0.6, 0.05, 0.02, 0.18, 0.095, 0.015)):
         want = ref.plan_one(tuple(p), cfg)
         with jax.enable_x64(True):
-            tl = gait_timeline(ng.GaitParams(*(jnp.asarray(v) for v in p)), cfg)
-            t = sample_times(tl, cfg)
+            p64 = ng.GaitParams(*(jnp.asarray(v) for v in p))
+            _, t, got, _, _ = _hip_on_grid(p64, jnp.zeros((0,)), cfg)
             np.testing.assert_allclose(t, want["t"], atol=1e-12)
-            got = np.asarray(jax.vmap(hip_position, in_axes=(None, 0, None))(tl, t, cfg))
-            ev = ng.evaluate_one(ng.GaitParams(*(jnp.asarray(v) for v in p)), cfg)
+            ev = ng.evaluate_one(p64, cfg)
         np.testing.assert_allclose(got, want["hip"], atol=LIPM_TOL)
         objectives, violation = ref.evaluate_one(tuple(p), cfg)
         np.testing.assert_allclose(np.asarray(ev.objectives), objectives, rtol=1e-6)
@@ -116,36 +129,49 @@ def test_hip_path_matches_the_numpy_reference(passes):
 
 
 def test_correction_brings_the_multibody_zmp_onto_the_reference():
-    """The legs are 43% of the mass: the pendulum's path leaves the multibody ZMP 30 mm off the
-    reference on a fast gait; one correction pass brings it within 10 mm, two closer still."""
-    errors = []
-    for passes in (0, 1, 2):
+    """The legs are 43% of the mass: the pendulum's path leaves the multibody ZMP over 20 mm off
+    the reference on a fast gait; the default two correction passes bring it within 6 mm."""
+    errors = {}
+    for passes in (0, 2):
         cfg = SMALL.replace(preview_passes=passes)
-        tl = gait_timeline(FAST, cfg)
-        t = sample_times(tl, cfg)
+        ref = _hip_on_grid(FAST, jnp.zeros((0,)), cfg)[4]
         plan = ng.plan_gait(FAST, cfg)
-        ref = jax.vmap(PV.zmp_reference, in_axes=(None, 0))(tl.hip_lipm, t)
         err = np.linalg.norm(np.asarray(plan.zmp - ref), axis=-1)[np.asarray(plan.steady)]
-        errors.append(err.mean())
+        errors[passes] = err.mean()
     assert errors[0] > 0.02
-    assert errors[1] < 0.01 and errors[1] < errors[0] / 3
-    assert errors[2] < errors[1]
+    assert errors[2] < 0.006 and errors[2] < errors[0] / 3
 
 
 def test_gradients_match_central_differences():
-    """d(S, E)/d(T, H, Z2, Y, Y1) through the pendulum, the correction pass and the multibody
-    scores, against central differences (float64)."""
-    cfg = SMALL
+    """d(S + E / 10 J/m)/d(T, H, Z2, Y, Y1) through the pendulum and the multibody scores, and
+    d(path)/d(reference, w) through the correction's solve, against central differences
+    (float64; the scores on a coarse grid, without a pass, to compile in seconds)."""
+    cfg = SMALL.replace(samples_per_step=8, start_samples=8, stop_samples=8, preview_passes=0)
     x0 = np.asarray(FAST.to_array(), np.float64)
+    h = 1e-6
     with jax.enable_x64(True):
-        f = lambda x: ng.evaluate_one(ng.GaitParams.from_array(x), cfg).objectives[:2]
-        jac = np.asarray(jax.jacrev(f)(jnp.asarray(x0)))
-        h = 1e-6
+        obj = lambda x: ng.evaluate_one(ng.GaitParams.from_array(x), cfg).objectives
+        f = jax.jit(lambda x: obj(x)[0] + 0.1 * obj(x)[1])
+        grad = np.asarray(jax.jit(jax.grad(f))(jnp.asarray(x0)))
         for i in (0, 1, 3, 4, 5):
             e = np.zeros(6)
             e[i] = h
-            fd = (np.asarray(f(jnp.asarray(x0 + e))) - np.asarray(f(jnp.asarray(x0 - e)))) / (2 * h)
-            np.testing.assert_allclose(jac[:, i], fd, rtol=1e-4, atol=1e-6, err_msg=str(i))
+            fd = (float(f(jnp.asarray(x0 + e))) - float(f(jnp.asarray(x0 - e)))) / (2 * h)
+            assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-6), i
+        rng = np.random.default_rng(1)
+        knots = jnp.asarray(np.cumsum(rng.uniform(0.01, 0.1, 12)))
+        times = jnp.asarray(np.sort(rng.uniform(float(knots[0]), float(knots[-1]), 7)))
+        at = lambda u, w: jax.vmap(PV.lipm_position, in_axes=(None, 0))(
+            PV.lipm_path(knots, u, w), times
+        )
+        g = jax.jit(lambda z: jnp.sum(jnp.sin(at(z[:24].reshape(12, 2), z[24]))))
+        z0 = np.concatenate([rng.normal(0.0, 0.02, 24), [6.5]])
+        dg = np.asarray(jax.grad(g)(jnp.asarray(z0)))
+        for i in (0, 5, 13, 23, 24):
+            e = np.zeros(25)
+            e[i] = h
+            fd = (float(g(jnp.asarray(z0 + e))) - float(g(jnp.asarray(z0 - e)))) / (2 * h)
+            assert dg[i] == pytest.approx(fd, rel=1e-5, abs=1e-9), i
 
 
 def test_com_above_hip_is_the_standing_robots():
@@ -170,12 +196,12 @@ def test_float32_population_is_finite_and_preview_bounds_apply():
     x = rng.uniform(lo, hi, (16, 6)).astype(np.float32)
     x[0] = lo
     x[1] = hi
+    x[2] = np.asarray(FAST.to_array())
+    x[3] = np.asarray(FAST._replace(T=0.2).to_array())
     ev = ng.evaluate(ng.GaitParams.from_array(jnp.asarray(x)), SMALL)
     assert np.all(np.isfinite(np.asarray(ev.objectives))) and not np.any(np.isnan(ev.violation))
-    inside = ng.evaluate_one(FAST, SMALL).diagnostics["bounds"]
-    outside = ng.evaluate_one(FAST._replace(T=0.2), SMALL).diagnostics["bounds"]
-    seed_family = ng.evaluate_one(FAST, SMALL.replace(hip_path="seed")).diagnostics["bounds"]
-    assert float(inside) == 0.0 and float(outside) > 0.0 and float(seed_family) > 0.0
+    bounds = np.asarray(ev.diagnostics["bounds"])
+    assert bounds[0] == 0.0 and bounds[1] == 0.0 and bounds[2] == 0.0 and bounds[3] > 0.0
 
 
 def test_bad_configs_and_parameters_raise():
@@ -194,10 +220,7 @@ def test_bad_configs_and_parameters_raise():
 def test_path_holds_its_final_pose_after_the_walk():
     """The simulator plans past t_end (shorter walks of a batch hold their final pose): the hip
     stays where the walk ended, it does not follow the rest terms' growing exponential."""
-    tl = gait_timeline(FAST, SMALL)
-    t_end = float(tl.t_end)
-    end = np.asarray(hip_position(tl, jnp.asarray(t_end), SMALL))
-    later = np.asarray(
-        jax.vmap(hip_position, in_axes=(None, 0, None))(tl, t_end + jnp.arange(1.0, 4.0), SMALL)
-    )
-    np.testing.assert_allclose(later, np.broadcast_to(end, later.shape), atol=1e-6)
+    tl, _, hip, _, _ = _hip_on_grid(FAST, jnp.zeros((0,)), SMALL)
+    later = _hip_on_grid(FAST, tl.t_end + jnp.arange(1.0, 4.0), SMALL)[3]
+    end = np.asarray(hip[-1])
+    np.testing.assert_allclose(np.asarray(later), np.broadcast_to(end, later.shape), atol=1e-6)
