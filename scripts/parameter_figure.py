@@ -30,7 +30,7 @@ def main(argv: list[str]) -> int:
     s = ng.plan_at(p, t, cfg)
     hip, ank = np.asarray(s.hip), np.asarray(s.ankles)
     t1 = cfg.start_duration + p.T  # start of step 2 (a steady step)
-    T1 = (1 - cfg.double_support_fraction) * p.T
+    T1 = (1 - cfg.beta) * p.T
     fig, ax = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
     ax[0].plot(t, 1e3 * hip[:, 0], label="hip x")
     ax[0].plot(t, 1e3 * ank[:, 0, 0], label="left ankle x")

@@ -253,10 +253,12 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     if args.verbose and not args.quiet:
         print(json.dumps(io.to_jsonable(settings.to_dict()), indent=2))
     elif not args.quiet:
+        g = settings.gait
         print(
             f"[{PROG}] {settings.algo}, population {settings.pop_size}, "
-            f"{settings.generations} generations, seed {settings.seed}; every setting in "
-            f"{out / io.CONFIG_FILE} (--verbose prints them)"
+            f"{settings.generations} generations, seed {settings.seed}; hip path "
+            f"{g.hip_path} ({g.swing} swing, double support {g.beta:g} of a step); every "
+            f"setting in {out / io.CONFIG_FILE} (--verbose prints them)"
         )
     _install_sigterm()
 

@@ -374,7 +374,8 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
         choices=("seed", "preview"),
         help="the hip's horizontal path: 'seed' (the thesis' quintic sway, its bounds) or "
         "'preview' (planned from a ZMP reference on the linear inverted pendulum, with the "
-        "fast-walking bounds: steps from 0.25 s); the config's gait.hip_path",
+        "fast-walking bounds, steps from 0.25 s, and by default the cruise swing with a double "
+        "support of 0.1 of a step); the config's gait.hip_path",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or tables")

@@ -63,14 +63,16 @@ SEED_TABLE5_OBJECTIVES = {"S_mm": 211.54, "E_Nmm": 5801.3, "F_v": 0.007}
 
 # The fast-walking preset, the bounds of hip_path "preview" (docs/gait_model.md): steps down to
 # 0.25 s and lengths up to 0.10 m (NAO walking engines: 0.23-0.25 s, 0.04-0.08 m); hips down to
-# 0.160 m, since a long step needs bent knees. Y is the ZMP reference's peak-to-peak lateral
+# 0.140 m, since a long, quick step needs bent knees: the knee's speed to lift the foot grows
+# steeply as the leg straightens (at 0.25 m/s the joints' peak speed is 0.91 of NAO's limit at
+# Z2 = 0.14 m, 1.07 at 0.16 m). Y is the ZMP reference's peak-to-peak lateral
 # shift (0.10 + 2 x 5.6 mm = 0.1112 m puts it on the sole centres): 0.09-0.12 m keeps it within
 # 10.6 mm inward and 4.4 mm outward of them; Y1 its forward roll within the stance sole in single
 # support, at most 10 mm behind or ahead of the centre. (Insets of up to 26 mm, Y from 0.06 m and
 # Y1 from -0.02 to 0.04 m, let the front trade its ZMP margin for energy: its median ZMP error
 # was 12.2 mm against 6.9 mm with these; docs/results.md.)
 PREVIEW_BOUNDS: tuple[GaitParams, GaitParams] = (
-    GaitParams(T=0.25, H=0.0, Z1=0.0, Z2=0.160, Y=0.090, Y1=-0.010),
+    GaitParams(T=0.25, H=0.0, Z1=0.0, Z2=0.140, Y=0.090, Y1=-0.010),
     GaitParams(T=1.0, H=0.100, Z1=0.020, Z2=0.2029, Y=0.120, Y1=0.020),
 )
 """(lower, upper) bounds of the parameters with hip_path "preview", SI units."""
@@ -117,11 +119,23 @@ def check_params(params: GaitParams, config: GaitConfig | None = None) -> None:
             )
 
 
+SWING_PROFILES: tuple[str, ...] = ("seed", "smooth", "cruise")
+
+# What a hip path family brings besides its bounds, where the config leaves the field None. The
+# thesis' walk for "seed". The fast family cruises its swing foot and shortens the double support:
+# at 0.25 m/s the quintic swings plan NAO's pitch joints at least 12-58% over their 6.40 rad/s
+# (beta 0.05-0.2), the cruise with beta = 0.1 9% under it (docs/gait_model.md, "Preview hip path").
+FAMILY_DEFAULTS: dict[str, dict] = {
+    "seed": {"double_support_fraction": 0.2, "swing_profile": "seed"},
+    "preview": {"double_support_fraction": 0.1, "swing_profile": "cruise"},
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class GaitConfig:
     """Fixed settings of a walk (static; see docs/gait_model.md for each)."""
 
-    double_support_fraction: float = 0.2
+    double_support_fraction: float | None = None
     n_steps: int = 5
     samples_per_step: int = 40
     start_duration: float = 1.0
@@ -131,7 +145,7 @@ class GaitConfig:
     foot_separation: float = 0.10
     stand_height: float = 0.200
     hip_x_offset: float = 0.0
-    swing_profile: str = "seed"
+    swing_profile: str | None = None
     hip_path: str = "seed"
     preview_passes: int = 2
     zmp_margin: float = 0.0
@@ -144,7 +158,9 @@ class GaitConfig:
             v = getattr(self, f.name)
             if isinstance(v, float) and not np.isfinite(v):
                 raise ValueError(f"{f.name} must be a finite number, got {v}")
-        if not 0.0 < self.double_support_fraction < 1.0:
+        if self.hip_path not in FAMILY_DEFAULTS:
+            raise ValueError("hip_path must be 'seed' or 'preview'")
+        if not 0.0 < self.beta < 1.0:
             raise ValueError("double_support_fraction must lie in (0, 1)")
         if self.n_steps < 2:
             raise ValueError("n_steps must be at least 2 (one start step and one steady step)")
@@ -154,10 +170,8 @@ class GaitConfig:
         for name in ("start_duration", "stop_duration", "foot_separation", "stand_height"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive")
-        if self.swing_profile not in ("seed", "smooth"):
-            raise ValueError("swing_profile must be 'seed' or 'smooth'")
-        if self.hip_path not in ("seed", "preview"):
-            raise ValueError("hip_path must be 'seed' or 'preview'")
+        if self.swing not in SWING_PROFILES:
+            raise ValueError("swing_profile must be 'seed', 'smooth' or 'cruise'")
         if self.zmp_margin < 0.0 or self.gravity <= 0.0:
             raise ValueError("zmp_margin must be >= 0 and gravity > 0")
         if self.min_clearance < 0.0 or self.min_speed < 0.0:
@@ -169,6 +183,19 @@ class GaitConfig:
             raise ValueError(
                 f"min_clearance must not exceed Z1's upper bound {z1_max} m (no gait could meet it)"
             )
+
+    @property
+    def beta(self) -> float:
+        """beta, the double-support fraction of a step: double_support_fraction, or the hip path
+        family's (FAMILY_DEFAULTS) where it is None."""
+        v = self.double_support_fraction
+        return FAMILY_DEFAULTS[self.hip_path]["double_support_fraction"] if v is None else v
+
+    @property
+    def swing(self) -> str:
+        """The horizontal swing profile: swing_profile, or the hip path family's where None."""
+        v = self.swing_profile
+        return FAMILY_DEFAULTS[self.hip_path]["swing_profile"] if v is None else v
 
     @property
     def n_samples(self) -> int:

@@ -59,11 +59,25 @@ def swing_height(s: Array, Z1: Array) -> Array:
     return 64.0 * Z1 * (s * (1.0 - s)) ** 3
 
 
+CRUISE_BLEND = 0.2
+"""Fraction of the swing that the "cruise" profile spends reaching its cruise speed, and again
+leaving it: the speed peaks at 1 / (1 - CRUISE_BLEND) = 1.25 times the mean (a quintic's 1.875)."""
+
+
+def _ramp_area(u: Array) -> Array:
+    """Integral of smoothstep5 from 0 to u, smoothstep5 being 0 below 0 and 1 above 1."""
+    c = jnp.clip(u, 0.0, 1.0)
+    return jnp.where(u < 1.0, c**4 * (2.5 + c * (-3.0 + c)), u - 0.5)
+
+
 def swing_progress(s: Array, profile: str = "seed") -> Array:
     """Horizontal swing progress sigma(s) in [0, 1] for s in [0, 1].
 
     "seed": two quintic halves, each rest-to-rest (the foot stops at mid-swing, as seed 2.3
-    writes it); "smooth": one rest-to-rest quintic.
+    writes it); "smooth": one rest-to-rest quintic; "cruise": rest-to-rest at a constant speed
+    between a smoothstep5 rise and fall of the speed over CRUISE_BLEND of the swing each (the
+    S-curve of a trapezoidal speed profile; zero speed and acceleration at both ends). Cruising
+    lowers the peak foot speed, so the joints' speed limit allows faster walking.
     """
     s = jnp.clip(s, 0.0, 1.0)
     if profile == "seed":
@@ -72,7 +86,11 @@ def swing_progress(s: Array, profile: str = "seed") -> Array:
         return 0.5 * (smoothstep5(2.0 * s - second) + second)
     if profile == "smooth":
         return smoothstep5(s)
-    raise ValueError(f"swing profile must be 'seed' or 'smooth', got {profile!r}")
+    if profile == "cruise":
+        # The speed is v_peak (h(s/b) - h((s - 1 + b)/b)), so sigma is the ramp areas' difference.
+        b = CRUISE_BLEND
+        return (_ramp_area(s / b) - _ramp_area((s - 1.0 + b) / b)) * (b / (1.0 - b))
+    raise ValueError(f"swing profile must be 'seed', 'smooth' or 'cruise', got {profile!r}")
 
 
 def quintic_hermite(t: Array, t0: Array, t1: Array, p0, v0, a0, p1, v1, a1) -> Array:
@@ -149,6 +167,7 @@ def divided_difference_accelerations(knot_t: Array, knot_p: Array) -> Array:
 
 
 __all__ = [
+    "CRUISE_BLEND",
     "divided_difference_accelerations",
     "solve_poly_bvp",
     "poly_eval",

@@ -57,7 +57,7 @@ class Timeline(NamedTuple):
 def walk_end_time(T: float, config: GaitConfig) -> float:
     """End of the walk [s] of step period ``T`` [s], on the host (``timeline``'s ``t_end``)."""
     T = max(float(T), T_MIN)
-    n, beta = config.n_steps, config.double_support_fraction
+    n, beta = config.n_steps, config.beta
     return config.start_duration + n * T + (1.0 - beta) * T + config.stop_duration
 
 
@@ -92,7 +92,7 @@ def timeline(params: GaitParams, config: GaitConfig) -> Timeline:
     T = jnp.maximum(f(params.T), T_MIN)
     H, Z1, Z2, Y, Y1 = (f(v) for v in params[1:])
     n = config.n_steps
-    beta = config.double_support_fraction
+    beta = config.beta
     T1 = (1.0 - beta) * T
     Ts, Tstop = config.start_duration, config.stop_duration
     k = jnp.arange(n + 1, dtype=dtype)
@@ -201,7 +201,7 @@ def ankle_positions(tl: Timeline, t: Array, config: GaitConfig) -> Array:
         before = jnp.concatenate([jnp.zeros_like(dx_steps[:1]), jnp.cumsum(dx_steps)[:-1]])
         j = piece_index(t_steps, t)
         s = (t - t_steps[j]) * inv_T1
-        x = before[j] + dx_steps[j] * swing_progress(s, config.swing_profile)
+        x = before[j] + dx_steps[j] * swing_progress(s, config.swing)
         rows.append(jnp.stack([x, y + 0.0 * x, fh + swing_height(s, tl.Z1)]))
     return jnp.stack(rows)
 

@@ -70,7 +70,7 @@ PARAM_NAMES: tuple[str, ...] = ("T", "H", "Z1", "Z2", "Y", "Y1")
 PARAM_LOWER = np.array([0.5, 0.0, 0.0, 0.180, 0.0, -0.050])  # seed §3.1, SI
 PARAM_UPPER = np.array([1.0, 0.312, 0.020, robot.LEG_LENGTH, 0.100, 0.050])
 # The doc's fast-walking bounds of hip_path "preview".
-PREVIEW_LOWER = np.array([0.25, 0.0, 0.0, 0.160, 0.090, -0.010])
+PREVIEW_LOWER = np.array([0.25, 0.0, 0.0, 0.140, 0.090, -0.010])
 PREVIEW_UPPER = np.array([1.0, 0.100, 0.020, robot.LEG_LENGTH, 0.120, 0.020])
 T_MIN = 0.05  # [s] internal clamp of the step period so the timeline stays valid
 H_MIN_SPEED = 1e-3  # [m] F_v = T / max(H, 1 mm)
@@ -93,7 +93,7 @@ SPEED_SCALE = 0.01  # [m/s] the doc's speed scale of the walk_speed term
 class ReferenceConfig:
     """The doc's fixed configuration table, with its defaults."""
 
-    double_support_fraction: float = 0.2
+    double_support_fraction: float | None = None  # None: the hip path family's
     n_steps: int = 5
     samples_per_step: int = 40
     start_duration: float = 1.0
@@ -103,7 +103,7 @@ class ReferenceConfig:
     foot_separation: float = 0.10
     stand_height: float = 0.200
     hip_x_offset: float = 0.0
-    swing_profile: str = "seed"
+    swing_profile: str | None = None  # None: the hip path family's
     hip_path: str = "seed"
     preview_passes: int = 2
     zmp_margin: float = 0.0

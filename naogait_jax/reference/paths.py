@@ -19,6 +19,23 @@ from naogait_jax.gait import robot
 # miss them by an ulp, so the open swing interval is shrunk by this much [s].
 TIME_TOL = 1e-9
 
+# The doc's defaults of a hip path family, for config fields left None (its "Preview hip path").
+FAMILY_BETA = {"seed": 0.2, "preview": 0.1}
+FAMILY_SWING = {"seed": "seed", "preview": "cruise"}
+CRUISE_BLEND = 0.2  # the doc's fraction of the swing the "cruise" profile takes to reach speed
+
+
+def double_support(cfg) -> float:
+    """beta of a config: its double_support_fraction, or its hip path family's if None."""
+    v = getattr(cfg, "double_support_fraction", None)
+    return FAMILY_BETA[str(getattr(cfg, "hip_path", "seed"))] if v is None else float(v)
+
+
+def swing_profile(cfg) -> str:
+    """The horizontal swing profile of a config: its swing_profile, or its family's if None."""
+    v = getattr(cfg, "swing_profile", None)
+    return FAMILY_SWING[str(getattr(cfg, "hip_path", "seed"))] if v is None else str(v)
+
 
 def rest_quintic(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """h(s) = 10 s^3 - 15 s^4 + 6 s^5 and its first two s-derivatives, s clipped to [0, 1]."""
@@ -118,7 +135,7 @@ class Timeline:
 
 def make_timeline(T: float, cfg) -> Timeline:
     """Sample grid of the doc: start, n steps of N samples, stop phase with its end included."""
-    beta = float(cfg.double_support_fraction)
+    beta = double_support(cfg)
     n, N = int(cfg.n_steps), int(cfg.samples_per_step)
     Ts = float(cfg.start_duration)
     T1, T2 = (1.0 - beta) * T, beta * T
@@ -194,8 +211,20 @@ def swing_sigma(s: np.ndarray, profile: str) -> tuple[np.ndarray, np.ndarray, np
     s = np.clip(s, 0.0, 1.0)
     if profile == "smooth":
         return rest_quintic(s)
+    if profile == "cruise":
+        # Three pieces: the speed rises as a quintic over [0, b], holds its peak 1 / (1 - b),
+        # and falls back symmetrically (sigma(1 - s) = 1 - sigma(s)).
+        b = CRUISE_BLEND
+        peak = 1.0 / (1.0 - b)
+        late = s > 0.5
+        u = np.clip(np.where(late, 1.0 - s, s) / b, 0.0, 1.0)
+        h, dh, _ = rest_quintic(u)
+        ramp = peak * b * u**4 * (2.5 - 3.0 * u + u**2)  # the area under peak * h over [0, u b]
+        near = np.where(np.minimum(s, 1.0 - s) < b, ramp, peak * (np.minimum(s, 1.0 - s) - b / 2))
+        sig = np.where(late, 1.0 - near, near)
+        return sig, peak * h, np.where(late, -1.0, 1.0) * peak * dh / b
     if profile != "seed":
-        raise ValueError(f"swing_profile must be 'seed' or 'smooth', got {profile!r}")
+        raise ValueError(f"swing_profile must be 'seed', 'smooth' or 'cruise', got {profile!r}")
     first = s < 0.5
     u = np.where(first, 2.0 * s, 2.0 * s - 1.0)
     h, dh, ddh = rest_quintic(u)
@@ -238,7 +267,7 @@ def foot_path(
         tk = tl.t_step[k - 1]
         x0, x1 = swing_x_targets(k, tl.n, H)
         s = (t - tk) / T1
-        sig, dsig, ddsig = swing_sigma(s, str(cfg.swing_profile))
+        sig, dsig, ddsig = swing_sigma(s, swing_profile(cfg))
         started = t >= tk
         p[:, 0] = np.where(started, x0 + (x1 - x0) * sig, p[:, 0])
         inside = (s > 0.0) & (s < 1.0)

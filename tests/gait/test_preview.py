@@ -24,6 +24,7 @@ SMALL = ng.GaitConfig(
     n_steps=3, samples_per_step=16, start_samples=16, stop_samples=16, hip_path="preview"
 )
 FAST = ng.GaitParams(T=0.3, H=0.075, Z1=0.015, Z2=0.17, Y=0.11, Y1=0.0)
+QUARTER = ng.GaitParams(T=0.25, H=0.0625, Z1=0.015, Z2=0.14, Y=0.111, Y1=0.0)  # 0.25 m/s
 unit = st.floats(0.0, 1.0)
 
 
@@ -129,8 +130,9 @@ def test_hip_path_matches_the_numpy_reference(passes):
 
 
 def test_correction_brings_the_multibody_zmp_onto_the_reference():
-    """The legs are 43% of the mass: the pendulum's path leaves the multibody ZMP over 20 mm off
-    the reference on a fast gait; the default two correction passes bring it within 6 mm."""
+    """The legs are 43% of the mass: the pendulum's path leaves the multibody ZMP over 10 mm off
+    the reference on a fast gait (the family's cruise swing; over 20 mm with the thesis' swing);
+    the default two correction passes bring it within 6 mm, a third of that or less."""
     errors = {}
     for passes in (0, 2):
         cfg = SMALL.replace(preview_passes=passes)
@@ -138,7 +140,7 @@ def test_correction_brings_the_multibody_zmp_onto_the_reference():
         plan = ng.plan_gait(FAST, cfg)
         err = np.linalg.norm(np.asarray(plan.zmp - ref), axis=-1)[np.asarray(plan.steady)]
         errors[passes] = err.mean()
-    assert errors[0] > 0.02
+    assert errors[0] > 0.01
     assert errors[2] < 0.006 and errors[2] < errors[0] / 3
 
 
@@ -198,10 +200,39 @@ def test_float32_population_is_finite_and_preview_bounds_apply():
     x[1] = hi
     x[2] = np.asarray(FAST.to_array())
     x[3] = np.asarray(FAST._replace(T=0.2).to_array())
+    x[4] = np.asarray(QUARTER.to_array())
     ev = ng.evaluate(ng.GaitParams.from_array(jnp.asarray(x)), SMALL)
     assert np.all(np.isfinite(np.asarray(ev.objectives))) and not np.any(np.isnan(ev.violation))
     bounds = np.asarray(ev.diagnostics["bounds"])
     assert bounds[0] == 0.0 and bounds[1] == 0.0 and bounds[2] == 0.0 and bounds[3] > 0.0
+    # The family's cruise swing and beta = 0.1 plan 0.25 m/s within NAO's joint speeds.
+    assert float(ev.violation[4]) == 0.0
+
+
+def test_thesis_swing_plans_a_quarter_metre_a_second_over_the_joint_speeds():
+    """The doc's table: at 0.25 m/s the quintic swings with the thesis' beta plan the joints over
+    NAO's 6.40 rad/s (by 58% and more for "seed"), which is why the family cruises."""
+    x = jnp.asarray(np.asarray(QUARTER.to_array())[None], jnp.float32)
+    for swing, least in (("seed", 0.5), ("smooth", 0.3)):
+        config = SMALL.replace(swing_profile=swing, double_support_fraction=0.2)
+        speed = float(ng.evaluate(ng.GaitParams.from_array(x), config).diagnostics["speed"][0])
+        assert speed > least, swing
+
+
+def test_family_defaults_and_their_overrides():
+    """None fields take the hip path family's swing and double support (FAMILY_DEFAULTS);
+    explicit ones win, and a config moved to the other family takes that family's."""
+    seed, fast = ng.GaitConfig(), ng.GaitConfig(hip_path="preview")
+    assert (seed.beta, seed.swing) == (0.2, "seed")
+    assert (fast.beta, fast.swing) == (0.1, "cruise")
+    own = fast.replace(swing_profile="smooth", double_support_fraction=0.2)
+    assert (own.beta, own.swing) == (0.2, "smooth")
+    assert seed.replace(hip_path="preview").swing == "cruise"
+    assert ng.GaitConfig(**fast.to_dict()) == fast  # saved configs keep the None
+    with pytest.raises(ValueError, match="swing_profile"):
+        ng.GaitConfig(hip_path="preview", swing_profile="trapezoid")
+    with pytest.raises(ValueError, match="double_support_fraction"):
+        ng.GaitConfig(hip_path="preview", double_support_fraction=1.0)
 
 
 def test_bad_configs_and_parameters_raise():

@@ -63,7 +63,7 @@ def test_general_bvp_solver_agrees_with_closed_forms():
         assert float(g) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("profile", ["seed", "smooth"])
+@pytest.mark.parametrize("profile", ["seed", "smooth", "cruise"])
 def test_swing_profiles(profile):
     with jax.enable_x64(True):
         sig = lambda s: P.swing_progress(s, profile)
@@ -73,6 +73,13 @@ def test_swing_profiles(profile):
             if s != 0.5 or profile == "seed":  # the seed's halves stop at mid-swing
                 assert dy == pytest.approx(0.0, abs=BC_TOL)
                 assert ddy == pytest.approx(0.0, abs=BC_TOL)
+        if profile == "cruise":  # constant speed 1 / (1 - b) between its ramps, at rest outside
+            b = P.CRUISE_BLEND
+            for s in np.linspace(b, 1.0 - b, 7):
+                y, dy, ddy = _derivs(sig, jnp.asarray(s))
+                assert dy == pytest.approx(1.0 / (1.0 - b), abs=BC_TOL)
+                assert y == pytest.approx((s - b / 2) / (1.0 - b), abs=BC_TOL)
+            assert _derivs(sig, jnp.asarray(b / 2))[1] == pytest.approx(0.5 / (1.0 - b))
         z, dz, ddz = _derivs(lambda s: P.swing_height(s, 0.02), jnp.asarray(0.5))
         assert z == pytest.approx(0.02) and dz == pytest.approx(0.0, abs=BC_TOL)
 
@@ -89,7 +96,7 @@ def _walk_signals(params, config):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("profile", ["seed", "smooth"])
+@pytest.mark.parametrize("profile", ["seed", "smooth", "cruise"])
 def test_whole_walk_is_continuous_at_every_phase_boundary(profile):
     """Position, velocity and acceleration of hip and ankles match on both sides of each knot."""
     with jax.enable_x64(True):
@@ -144,9 +151,9 @@ unit = st.floats(0.0, 1.0)
 
 
 @functools.partial(jax.jit, static_argnums=2)
-def _path_jets(x, t, smooth):
+def _path_jets(x, t, profile):
     """Hip and ankle positions (9,) and their first two time derivatives at times t (K,)."""
-    cfg = SMALL.replace(swing_profile="smooth") if smooth else SMALL
+    cfg = SMALL.replace(swing_profile=profile)
     _, f = _walk_signals(GaitParams(*x), cfg)
     one = jnp.ones(())
     first = lambda s: jax.jvp(f, (s,), (one,))
@@ -155,8 +162,12 @@ def _path_jets(x, t, smooth):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.tuples(*[unit] * 6), st.lists(unit, min_size=8, max_size=8), st.booleans())
-def test_paths_match_the_numpy_reference_at_any_time(u, fracs, smooth):
+@given(
+    st.tuples(*[unit] * 6),
+    st.lists(unit, min_size=8, max_size=8),
+    st.sampled_from(["seed", "smooth", "cruise"]),
+)
+def test_paths_match_the_numpy_reference_at_any_time(u, fracs, profile):
     """Hip and ankle positions with their first two time derivatives equal the independent NumPy
     paths (analytic derivatives there) for any gait within bounds, at any time of the walk."""
     from naogait_jax.gait.params import PARAM_BOUNDS
@@ -164,13 +175,13 @@ def test_paths_match_the_numpy_reference_at_any_time(u, fracs, smooth):
 
     lo, hi = (np.asarray(b.to_array()) for b in PARAM_BOUNDS)
     x = lo + np.asarray(u) * (hi - lo)
-    cfg = SMALL.replace(swing_profile="smooth" if smooth else "seed")
+    cfg = SMALL.replace(swing_profile=profile)
     rtl = RP.make_timeline(float(x[0]), cfg)
     t = np.asarray(fracs) * rtl.t_end
     want = [RP.hip_path(t, x, rtl, cfg)]
     want += [RP.foot_path(t, side, x, rtl, cfg) for side in ("left", "right")]
     with jax.enable_x64(True):
-        got = _path_jets(tuple(jnp.asarray(v) for v in x), jnp.asarray(t), smooth)
+        got = _path_jets(tuple(jnp.asarray(v) for v in x), jnp.asarray(t), profile)
     for order, tol in enumerate((1e-12, 1e-10, 1e-8)):
         g = np.asarray(got[order]).reshape(len(t), 3, 3)  # (K, hip / left / right, xyz)
         for i in range(3):

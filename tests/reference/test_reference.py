@@ -141,14 +141,16 @@ def test_swing_height_conditions():
     )
 
 
-@pytest.mark.parametrize("profile", ["seed", "smooth"])
+@pytest.mark.parametrize("profile", ["seed", "smooth", "cruise"])
 def test_swing_sigma_conditions(profile):
     sig, dsig, ddsig = swing_sigma(np.array([0.0, 0.5, 1.0]), profile)
     np.testing.assert_allclose(sig, [0.0, 0.5, 1.0], atol=1e-15)
-    ends = [0, 2] if profile == "smooth" else [0, 1, 2]  # "seed" rests at mid-swing too
+    ends = [0, 1, 2] if profile == "seed" else [0, 2]  # "seed" rests at mid-swing too
     np.testing.assert_allclose(dsig[ends], 0.0, atol=1e-15)
     np.testing.assert_allclose(ddsig[ends], 0.0, atol=1e-15)
-    inner = np.concatenate([np.linspace(0.01, 0.49, 20), np.linspace(0.51, 0.99, 20)])
+    # Off the pieces' joints (0.2, 0.5 and 0.8: the cruise's are C2, not smooth).
+    inner = np.concatenate([np.linspace(0.01, 0.19, 10), np.linspace(0.21, 0.49, 10)])
+    inner = np.concatenate([inner, 1.0 - inner])
     np.testing.assert_allclose(dsig, swing_sigma(np.array([0.0, 0.5, 1.0]), profile)[1])
     np.testing.assert_allclose(
         swing_sigma(inner, profile)[1], _fd(lambda x: swing_sigma(x, profile)[0], inner), atol=1e-7
@@ -228,7 +230,7 @@ def test_hip_lateral_is_periodic_over_two_steps():
         np.testing.assert_allclose(x[:, 1], y[:, 1], atol=1e-12)
 
 
-@pytest.mark.parametrize("profile", ["seed", "smooth"])
+@pytest.mark.parametrize("profile", ["seed", "smooth", "cruise"])
 def test_foot_paths(profile):
     cfg = SimpleNamespace(**{**ref.DEFAULT_CONFIG.__dict__, "swing_profile": profile})
     p = np.array(TABLE5)

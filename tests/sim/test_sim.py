@@ -358,6 +358,19 @@ def test_verdict_plain_servo_skates_feedforward_walks() -> None:
     assert ff.swing_load[1] < sim.WALK_SWING_LOAD and ff.net_slip[1] < sim.WALK_NET_SLIP
 
 
+# 0.25 m/s on the fast family (docs/gait_model.md, "Preview hip path"): T = 0.25 s, H = 62.5 mm.
+QUARTER = np.array([0.25, 0.0625, 0.015, 0.14, 0.111, 0.0])
+
+
+@pytest.mark.slow
+def test_fast_family_walks_a_quarter_metre_a_second() -> None:
+    """The preview hip path with its family's cruise swing walks a NAO walking engine's speed."""
+    p = GaitParams(*QUARTER[:, None])
+    m = sim.simulate(p, GaitConfig(hip_path="preview"), steady_steps=4, backend="native")
+    assert m.walks[0] and not m.fell[0]
+    assert m.forward_speed[0] > 0.23  # [m/s] 0.237 measured (ratio 0.95)
+
+
 def test_walk_metrics_on_a_made_up_rollout() -> None:
     """swing_load and net_slip against hand-computed values on a synthetic trace."""
     # One gait, 7 ticks; left foot planned in contact at ticks 0-2 and 5-6, right throughout.
