@@ -217,10 +217,11 @@ def swing_sigma(s: np.ndarray, profile: str) -> tuple[np.ndarray, np.ndarray, np
         b = CRUISE_BLEND
         peak = 1.0 / (1.0 - b)
         late = s > 0.5
-        u = np.clip(np.where(late, 1.0 - s, s) / b, 0.0, 1.0)
+        m = np.minimum(s, 1.0 - s)  # distance to the nearer end of the swing
+        u = np.clip(m / b, 0.0, 1.0)
         h, dh, _ = rest_quintic(u)
         ramp = peak * b * u**4 * (2.5 - 3.0 * u + u**2)  # the area under peak * h over [0, u b]
-        near = np.where(np.minimum(s, 1.0 - s) < b, ramp, peak * (np.minimum(s, 1.0 - s) - b / 2))
+        near = np.where(m < b, ramp, peak * (m - b / 2))
         sig = np.where(late, 1.0 - near, near)
         return sig, peak * h, np.where(late, -1.0, 1.0) * peak * dh / b
     if profile != "seed":
