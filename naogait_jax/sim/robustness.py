@@ -21,6 +21,7 @@ from naogait_jax.gait.params import GaitConfig, GaitParams
 from naogait_jax.sim import rollout as sim
 from naogait_jax.sim.control_grid import _batch_params, _timeline_fn
 from naogait_jax.sim.layout import ModelError, perturbed_model, sim_model
+from naogait_jax.sim.metrics import SimMetrics
 
 
 class Perturbations(NamedTuple):
@@ -116,8 +117,8 @@ def robustness(
     steady_steps: int | None = None,
     backend: str = "auto",
     nthread: int = 2,
-    return_walks: bool = False,
-) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    return_metrics: bool = False,
+) -> np.ndarray | tuple[np.ndarray, SimMetrics]:
     """(N,) the share of `n_rollouts` randomised rollouts of each gait that walk.
 
     params: GaitParams with scalar or (N,) fields [SI]; key: an int or a JAX PRNG key (the same
@@ -125,8 +126,9 @@ def robustness(
     `DEFAULT_PERTURBATIONS`); config, controller, steady_steps and nthread as `sim.simulate`
     (default controller "feedforward+balance"; the model file's solver); backend: "native",
     "mjx" (jit + vmap over gaits x rollouts, each rollout its own model fields) or "auto"
-    (`sim.default_backend()`: native on a CPU, MJX with an accelerator). return_walks: also
-    the (N, K) verdicts. One batched call of N * K rollouts.
+    (`sim.default_backend()`: native on a CPU, MJX with an accelerator). return_metrics: also
+    every rollout's `SimMetrics`, each field (N, K) (the verdicts `walks` among them: why a
+    rollout failed). One batched call of N * K rollouts.
     """
     if not (isinstance(n_rollouts, int | np.integer) and n_rollouts >= 1):
         raise ValueError(f"n_rollouts must be an int >= 1, got {n_rollouts!r}")
@@ -153,9 +155,9 @@ def robustness(
         backend = sim.default_backend()
     m = sim.simulate(tiled, config, controller=controller, backend=backend, nthread=nthread,
                      disturbance=dist)  # fmt: skip
-    walks = np.asarray(m.walks, bool).reshape(n, k)
-    share = walks.mean(axis=1)
-    return (share, walks) if return_walks else share
+    m = SimMetrics(*(np.asarray(v).reshape(n, k) for v in m))
+    share = m.walks.mean(axis=1)
+    return (share, m) if return_metrics else share
 
 
 class RobustProblem(NamedTuple):
