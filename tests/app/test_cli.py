@@ -113,14 +113,14 @@ def test_pareto_csv_header_and_units(full_run):
     assert header[6:11] == ["H_mm", "Z1_mm", "Z2_mm", "Y_mm", "Y1_mm"]
     assert header[11:14] == ["S_m", "E_J", "F_v_s_per_m"]
     assert header[14:] == ["S_mm", "F_v_s_per_mm", "violation", "representative"]
+    assert rows, "pareto.csv has no gait"  # the loop below would pass on an empty file
     for row in rows:
         v = dict(zip(header, map(float, row), strict=True))
         assert v["violation"] == 0.0
         assert v["H_mm"] == pytest.approx(1e3 * v["H_m"], rel=1e-6)
         assert v["S_mm"] == pytest.approx(1e3 * v["S_m"], rel=1e-6)
         assert v["F_v_s_per_m"] == pytest.approx(v["T_s"] / max(v["H_m"], 1e-3), rel=1e-4)
-    if rows:
-        assert sum(int(r[-1]) for r in rows) == 1  # exactly one representative
+    assert sum(int(r[-1]) for r in rows) == 1  # exactly one representative
 
 
 @pytest.mark.slow
@@ -687,6 +687,7 @@ def test_robust_run_writes_its_robustness_and_refuses_the_gradient_algos(
     assert saved["robust"]["n_rollouts"] == 2
     header, rows = read_rows(out / io.PARETO_FILE)
     assert header[-1] == "robustness"
+    assert rows, "the robust run kept no Pareto gait"
     assert all(float(r[-1]) >= saved["robust"]["min_robustness"] for r in rows)
     for extra in (["--algo", "hybrid"], ["--algo", "nsga2+refine"]):
         r = run_cli([*BUDGET, "--robust", "2", *extra, "--out", tmp_path / "x"])
@@ -696,6 +697,7 @@ def test_robust_run_writes_its_robustness_and_refuses_the_gradient_algos(
     assert r.returncode == 2 and "robust" in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 def test_exported_commands_name_their_gains_and_the_balance_loop(full_run):
     """best_gait_commands_naoqi.json carries the servo gains the commands assume and the
     balance controller's gains and laws, for a robot-side loop to apply."""

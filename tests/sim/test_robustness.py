@@ -189,33 +189,8 @@ def test_robust_problem_adds_the_shortfall_to_feasible_gaits_only(front_sample) 
     np.testing.assert_array_equal(rp.last["robustness"], r)
 
 
-# MJX (float32) against native MuJoCo (float64) on the same randomised rollout: tolerances of the
-# verdict's metrics (measured on the sample below: 0.003, 0.0076 and 0.09 mm at most).
-ATOL_SPEED_RATIO = 0.01
-ATOL_SWING_LOAD = 0.012
-ATOL_NET_SLIP = 0.5e-3  # [m per step]
-
-
-def assert_verdicts_agree(a, b) -> None:
-    """Metrics a (native) and b (MJX), any shape: falls agree; where neither fell, the speed
-    ratio, swing load and net slip within their tolerances; a verdict may differ only where a
-    metric is within its tolerance of its threshold (the float32 gap can cross it there)."""
-    np.testing.assert_array_equal(a.fell, b.fell)
-    up = ~a.fell
-    np.testing.assert_allclose(b.speed_ratio[up], a.speed_ratio[up], atol=ATOL_SPEED_RATIO)
-    np.testing.assert_allclose(b.swing_load[up], a.swing_load[up], atol=ATOL_SWING_LOAD)
-    np.testing.assert_allclose(b.net_slip[up], a.net_slip[up], atol=ATOL_NET_SLIP)
-    near = (
-        (np.abs(np.abs(a.speed_ratio - 1) - sim.WALK_SPEED_TOL) < ATOL_SPEED_RATIO)
-        | (np.abs(a.swing_load - sim.WALK_SWING_LOAD) < ATOL_SWING_LOAD)
-        | (np.abs(a.net_slip - sim.WALK_NET_SLIP) < ATOL_NET_SLIP)
-    )
-    differ = a.walks != b.walks
-    assert not np.any(differ & ~near), np.argwhere(differ & ~near)
-
-
 @pytest.mark.slow
-def test_mjx_and_native_robustness_agree_rollout_by_rollout(front_sample) -> None:
+def test_mjx_and_native_robustness_agree_rollout_by_rollout(front_sample, verdicts_agree) -> None:
     """8 gaits (6 of a front and two marginal low-sway ones) x 4 randomised rollouts on MJX
     (float32, each rollout its own model fields, the push as xfrc_applied, the same noise
     streams) and on native MuJoCo: the same verdict rollout by rollout, the same falls, and
@@ -228,6 +203,6 @@ def test_mjx_and_native_robustness_agree_rollout_by_rollout(front_sample) -> Non
     mjx, b = robustness(p, backend="mjx", **kw)
     assert 0 < a.walks.sum() < a.walks.size  # rollouts of both verdicts ...
     assert np.any((native > 0) & (native < 1))  # ... within a gait too
-    assert_verdicts_agree(a, b)
+    verdicts_agree(a, b)
     assert np.mean(a.walks == b.walks) >= 31 / 32
     np.testing.assert_allclose(mjx, native, atol=1 / 4 + 1e-12)

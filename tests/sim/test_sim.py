@@ -394,9 +394,12 @@ def test_walk_metrics_on_a_made_up_rollout() -> None:
     np.testing.assert_allclose(load, [3.0 / weight], rtol=1e-12)
 
 
-# 20 gaits spread over the front of `run_ga.py --pop 100 --seed 0`, and 4 that do not walk:
-# Table 5 (its planned ZMP leaves the support polygon: it falls), a gait without lift or sway
-# (it drags its feet at 85% of its speed), one without sway and a short fast one (both fall).
+# 20 gaits spread over the front of `run_ga.py --pop 100 --seed 0`, 4 that do not walk and a
+# sweep of foot lift across the swing-load limit: Table 5 (its planned ZMP leaves the support
+# polygon: it falls), a gait without lift or sway (it drags its feet at 85% of its speed), one
+# without sway and a short fast one (both fall); then FRONT_GAIT with lifts of 0.7 to 10 mm
+# (swing load 5.9%, 3.9%, 3.2%, 0.4% and 0.0% of the weight, by native MuJoCo).
+SWEEP_LIFT = np.array([0.0007, 0.0015, 0.0025, 0.004, 0.010])  # [m]
 VERDICT_GAITS = np.vstack(
     [
         np.loadtxt(
@@ -406,18 +409,61 @@ VERDICT_GAITS = np.vstack(
         [0.80, 0.06, 0.0, 0.185, 0.0, 0.0],
         [0.80, 0.06, 0.015, 0.185, 0.0, 0.0],
         [0.60, 0.10, 0.015, 0.19, 0.03, -0.02],
+        np.column_stack(
+            [np.tile(FRONT_GAIT[:2], (5, 1)), SWEEP_LIFT, np.tile(FRONT_GAIT[3:], (5, 1))]
+        ),  # fmt: skip
     ]
 )
-VERDICT_AGREEMENT = 0.95  # share of gaits on which MJX (float32) and native give one verdict
+TABLE5, DRAGS, NO_SWAY, SHORT_FAST = 20, 21, 22, 23
+FALLS = [TABLE5, NO_SWAY, SHORT_FAST]
+SWEEP = np.arange(24, 29)
+FALL_TIMES = {TABLE5: 2.48, NO_SWAY: 2.13, SHORT_FAST: 1.99}  # [s] native MuJoCo, 4 steady steps
+
+
+@pytest.fixture(scope="module")
+def verdicts():
+    """The verdict gaits walked on native MuJoCo and on MJX (feed-forward, 4 steady steps)."""
+    p = GaitParams(*VERDICT_GAITS.T)
+    return sim.simulate(p, steady_steps=4, backend="native"), sim.simulate(
+        p, steady_steps=4, backend="mjx"
+    )
 
 
 @pytest.mark.slow
-def test_mjx_walks_verdict_agrees_with_native() -> None:
-    p = GaitParams(*VERDICT_GAITS.T)
-    a = sim.simulate(p, steady_steps=4, backend="native")
-    b = sim.simulate(p, steady_steps=4, backend="mjx")
+def test_falls_are_detected_and_timed_on_both_backends(verdicts) -> None:
+    for m in verdicts:
+        assert m.fell[FALLS].all() and not np.delete(m.fell, FALLS).any()
+        assert not m.walks[FALLS].any()
+        np.testing.assert_allclose(m.fall_time[FALLS], list(FALL_TIMES.values()), atol=0.05)
+        assert np.isnan(np.delete(m.fall_time, FALLS)).all()
+        assert np.isnan(m.forward_speed[FALLS]).all()  # they fall within the steady steps
+
+
+@pytest.mark.slow
+def test_each_criterion_fails_a_gait_of_the_sample(verdicts) -> None:
+    """Gaits that fail the verdict on a criterion the others pass: the low-lift gait on its
+    swing load alone; the one without lift or sway on speed and swing load; the sweep of lift
+    crosses the swing-load limit once."""
+    a, _ = verdicts
+    low = SWEEP[0]
+    assert not a.walks[low] and not a.fell[low] and not a.flagged[low]
+    assert a.swing_load[low] > sim.WALK_SWING_LOAD
+    assert (
+        abs(a.speed_ratio[low] - 1) <= sim.WALK_SPEED_TOL and a.net_slip[low] <= sim.WALK_NET_SLIP
+    )
+    assert a.speed_ratio[DRAGS] < 1 - sim.WALK_SPEED_TOL and not a.fell[DRAGS]
+    np.testing.assert_array_equal(a.walks[SWEEP], [False, True, True, True, True])
+    assert np.all(np.diff(a.swing_load[SWEEP]) < 0)  # the higher the lift, the lighter the swing
+    assert a.walks[:20].all()  # the whole front sample walks
+
+
+@pytest.mark.slow
+def test_mjx_walks_verdict_agrees_with_native(verdicts, verdicts_agree) -> None:
+    a, b = verdicts
     assert 0 < a.walks.sum() < len(VERDICT_GAITS)  # both verdicts occur in the sample
-    assert np.mean(a.walks == b.walks) >= VERDICT_AGREEMENT
+    verdicts_agree(a, b)
+    np.testing.assert_array_equal(a.walks[SWEEP], b.walks[SWEEP])  # across the threshold too
+    np.testing.assert_allclose(b.fall_time[FALLS], a.fall_time[FALLS], atol=0.02)  # [s]
 
 
 def test_walking_representative() -> None:
