@@ -51,7 +51,7 @@ class SimMetrics(NamedTuple):
       motor's net joint torque (the clipped P term minus the back-EMF damping).
     energy_per_step [J]: the same over the six sagittal joints and the steady steps, divided by
       their number: the simulated counterpart of the planner's objective E.
-    max_tilt [rad]: largest torso tilt from upright before any fall (the whole rollout if fell).
+    max_tilt [rad]: largest torso tilt from upright over the whole rollout.
     speed_ratio: forward_speed / planned_speed (NaN if it fell before the steady phase ended or
       plans no speed).
     swing_load: mean normal force on the planned swing sole over the ticks of planned single
@@ -163,8 +163,7 @@ def _metrics(ref: _Reference, obs: dict, acc: dict, lay: _Layout, config: GaitCo
         cnt = mask.sum(axis=1)
         return np.sqrt(np.where(mask, sq, 0.0).sum(axis=1) / np.maximum(cnt, 1))
 
-    q = np.where(np.isfinite(obs["q"]), obs["q"], 0.0)
-    joint_rmse = masked_rms(np.mean((q - ref.q) ** 2, axis=-1), alive)
+    joint_rmse = masked_rms(np.mean((obs["q"] - ref.q) ** 2, axis=-1), alive)
 
     force = obs["force"]  # (N, K+1, 2)
     total = force.sum(-1)
@@ -198,14 +197,13 @@ def _metrics(ref: _Reference, obs: dict, acc: dict, lay: _Layout, config: GaitCo
         speed_ratio = np.where(planned > 0, forward_speed / planned, np.nan)
     swing_load = _swing_load(ref, force, alive, config)
     net_slip = _net_slip(ref.contact, sole_xy, alive)
-    with np.errstate(invalid="ignore"):  # NaN compares False: a NaN metric does not walk
-        walks = (
-            ~fell
-            & ~ref.flagged
-            & (np.abs(speed_ratio - 1.0) <= WALK_SPEED_TOL)
-            & (swing_load <= WALK_SWING_LOAD)
-            & (net_slip <= WALK_NET_SLIP)
-        )
+    walks = (  # NaN compares False: a NaN metric does not walk
+        ~fell
+        & ~ref.flagged
+        & (np.abs(speed_ratio - 1.0) <= WALK_SPEED_TOL)
+        & (swing_load <= WALK_SWING_LOAD)
+        & (net_slip <= WALK_NET_SLIP)
+    )
     n_steady = config.n_steps - 1
     metrics = SimMetrics(
         fell=fell,
@@ -220,7 +218,7 @@ def _metrics(ref: _Reference, obs: dict, acc: dict, lay: _Layout, config: GaitCo
         peak_torque_ratio=np.max(acc["peak_torque"] / lay.force_limit, axis=-1),
         energy=acc["energy"],
         energy_per_step=acc["energy_steady"] / n_steady,
-        max_tilt=np.where(alive | fell[:, None], tilt, 0.0).max(axis=1),
+        max_tilt=tilt.max(axis=1),
         speed_ratio=speed_ratio,
         swing_load=swing_load,
         net_slip=net_slip,

@@ -108,6 +108,7 @@ def test_correction_is_the_rest_to_rest_pendulum_of_its_reference(seed):
             np.testing.assert_allclose(left[order], at[order], atol=tol, err_msg=str(order))
 
 
+@pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
 @pytest.mark.parametrize("passes", [0, 1])
 def test_hip_path_matches_the_numpy_reference(passes):
     """The hip's path at every sample, and the scores, against `naogait_jax.reference`, whose
@@ -129,6 +130,7 @@ def test_hip_path_matches_the_numpy_reference(passes):
         assert float(ev.violation) == pytest.approx(violation, rel=1e-6, abs=1e-9)
 
 
+@pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
 def test_correction_brings_the_multibody_zmp_onto_the_reference():
     """The legs are 43% of the mass: the pendulum's path leaves the multibody ZMP over 10 mm off
     the reference on a fast gait (the family's cruise swing; over 20 mm with the thesis' swing);
@@ -144,6 +146,7 @@ def test_correction_brings_the_multibody_zmp_onto_the_reference():
     assert errors[2] < 0.006 and errors[2] < errors[0] / 3
 
 
+@pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
 def test_gradients_match_central_differences():
     """d(S + E / 10 J/m)/d(T, H, Z2, Y, Y1) through the pendulum and the multibody scores, and
     d(path)/d(reference, w) through the correction's solve, against central differences
@@ -190,6 +193,7 @@ def test_com_above_hip_is_the_standing_robots():
     assert com[2] == pytest.approx(robot.COM_ABOVE_HIP, abs=5e-4)
 
 
+@pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
 def test_float32_population_is_finite_and_preview_bounds_apply():
     """A float32 population over the preview bounds scores without NaN; a gait just outside
     them is flagged by the bounds term, one inside is not."""
@@ -209,6 +213,7 @@ def test_float32_population_is_finite_and_preview_bounds_apply():
     assert float(ev.violation[4]) == 0.0
 
 
+@pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
 def test_thesis_swing_plans_a_quarter_metre_a_second_over_the_joint_speeds():
     """The doc's table: at 0.25 m/s the quintic swings with the thesis' beta plan the joints over
     NAO's 6.40 rad/s (by 58% and more for "seed"), which is why the family cruises."""
@@ -248,6 +253,7 @@ def test_bad_configs_and_parameters_raise():
     assert param_bounds(SMALL) is PREVIEW_BOUNDS
 
 
+@pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
 def test_path_holds_its_final_pose_after_the_walk():
     """The simulator plans past t_end (shorter walks of a batch hold their final pose): the hip
     stays where the walk ended, it does not follow the rest terms' growing exponential."""
