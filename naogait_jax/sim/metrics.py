@@ -249,7 +249,4 @@ def _metrics(ref: _Reference, obs: dict, acc: dict, lay: _Layout, config: GaitCo
 def metrics_table(metrics: SimMetrics) -> list[dict]:
     """One dict per gait (plain Python numbers), e.g. for a CSV writer."""
     n = len(metrics.fell)
-    return [
-        {k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in metrics._asdict().items()}
-        for i in range(n)
-    ]
+    return [{k: v[i].item() for k, v in metrics._asdict().items()} for i in range(n)]
