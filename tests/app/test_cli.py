@@ -30,6 +30,7 @@ SMALL = {
     "gait": {"n_steps": 3, "samples_per_step": 16, "start_samples": 16, "stop_samples": 16},
 }
 BUDGET = ["--pop", "12", "--gens", "4", "--checkpoint-every", "2"]
+SEED = 6  # the budget finds 4 feasible gaits of SMALL from this seed (from 3, none)
 EXPECTED_FILES = (
     io.CONFIG_FILE,
     io.RUN_INFO_FILE,
@@ -72,7 +73,7 @@ def small_config(tmp_path_factory) -> Path:
 def full_run(tmp_path_factory, small_config) -> Path:
     """One uninterrupted run of the tiny budget (the reference for the resume test)."""
     out = tmp_path_factory.mktemp("full") / "run"
-    r = run_cli([*BUDGET, "--config", small_config, "--out", out, "--seed", "3"])
+    r = run_cli([*BUDGET, "--config", small_config, "--out", out, "--seed", str(SEED)])
     assert r.returncode == 0, r.stderr[-3000:]
     assert "Traceback" not in r.stderr
     return out
@@ -190,7 +191,7 @@ def test_naoqi_json_structure(full_run):
 @pytest.mark.slow
 def test_killed_run_resumes_to_the_same_result(tmp_path, full_run, small_config):
     out = tmp_path / "killed"
-    args = [*BUDGET, "--config", small_config, "--out", out, "--seed", "3", "--quiet"]
+    args = [*BUDGET, "--config", small_config, "--out", out, "--seed", str(SEED), "--quiet"]
     r = run_cli([*args, "--stop-after-gens", "2"])  # leaves the folder as a kill would
     assert r.returncode == 3, r.stderr[-3000:]
     assert (out / io.CHECKPOINT_FILE).exists() and not (out / io.PARETO_FILE).exists()
@@ -680,7 +681,8 @@ def test_robust_run_writes_its_robustness_and_refuses_the_gradient_algos(
     """--robust K: a complete run whose pareto.csv has a robustness column, every Pareto gait
     meeting robust.min_robustness; the refinement variants and a changed K on --resume exit 2."""
     out = tmp_path / "robust"
-    args = [*BUDGET, "--config", small_config, "--robust", "2", "--out", out, "--no-plots"]
+    args = [*BUDGET, "--config", small_config, "--robust", "2", "--out", out, "--no-plots",
+            "--seed", SEED]  # fmt: skip
     code = cli.main([*map(str, args), "--quiet"])
     assert code == 0, capsys.readouterr().err[-3000:]
     saved = json.loads((out / io.CONFIG_FILE).read_text())
