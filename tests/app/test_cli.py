@@ -97,7 +97,7 @@ def test_run_writes_every_file(full_run):
 def test_config_json_round_trips(full_run):
     saved = json.loads((full_run / io.CONFIG_FILE).read_text())
     s = cli.settings_from_dict(saved)
-    assert (s.pop_size, s.generations, s.seed, s.algo) == (12, 4, 3, "nsga2")
+    assert (s.pop_size, s.generations, s.seed, s.algo) == (12, 4, SEED, "nsga2")
     assert s.gait.n_steps == 3 and s.gait.samples_per_step == 16
     # The default preset is the default optimiser (--preset seed gives the thesis').
     assert (s.nsga2.crossover_prob, s.nsga2.mutation_prob, s.nsga2.eta_crossover) == (0.9, 1.0, 2)
