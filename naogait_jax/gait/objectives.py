@@ -98,6 +98,16 @@ class SampleTerms(NamedTuple):
     maxima: tuple  # 12 joint-limit overshoots [rad], then reach, zmp, speed, torque, ground
 
 
+def _torque_term(tau, qd, tmax, vmax, share: float | None):
+    """How far a sample's torques exceed the motors (>= 0). share None: |tau| <= stall torque
+    (the thesis'); else the motor's torque-speed line, |tau + b q̇| <= share x stall with the
+    back-EMF b = stall / top speed, which a servo must overcome on top of the load (the
+    simulated motor's: docs/simulation.md, "The servos")."""
+    if share is None:
+        return jnp.max(jnp.maximum(jnp.abs(tau) / tmax - 1.0, 0.0))
+    return jnp.max(jnp.maximum(jnp.abs(tau / tmax + qd / vmax) - share, 0.0))
+
+
 def sample_terms(
     q, qd, tau, zmp, zmp_ref, margin, out_of_reach, ankle_z, steady, config: GaitConfig
 ) -> SampleTerms:
@@ -117,7 +127,7 @@ def sample_terms(
         jnp.sum(out_of_reach) / _LENGTH_SCALE,
         jnp.maximum(config.zmp_margin - margin, 0.0) / _LENGTH_SCALE,
         jnp.max(jnp.maximum(jnp.abs(qd) / vmax - 1.0, 0.0)),
-        jnp.max(jnp.maximum(jnp.abs(tau) / tmax - 1.0, 0.0)),
+        _torque_term(tau, qd, tmax, vmax, config.motor_torque_share),
         jnp.maximum(-sole_low, 0.0) / _LENGTH_SCALE,
     )
     return SampleTerms((steady * dist, steady * power, steady * torque_sum), maxima)

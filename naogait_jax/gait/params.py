@@ -152,6 +152,7 @@ class GaitConfig:
     gravity: float = 9.81
     min_clearance: float = 0.015
     min_speed: float = 0.03
+    motor_torque_share: float | None = None
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -176,6 +177,9 @@ class GaitConfig:
             raise ValueError("zmp_margin must be >= 0 and gravity > 0")
         if self.min_clearance < 0.0 or self.min_speed < 0.0:
             raise ValueError("min_clearance and min_speed must be >= 0")
+        share = self.motor_torque_share
+        if share is not None and not 0.0 < share <= 1.0:
+            raise ValueError("motor_torque_share must be None or a share of stall in (0, 1]")
         if not isinstance(self.preview_passes, int) or not 0 <= self.preview_passes <= 4:
             raise ValueError("preview_passes must be an integer from 0 to 4")
         z1_max = param_bounds(self)[1].Z1

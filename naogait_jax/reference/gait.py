@@ -110,6 +110,7 @@ class ReferenceConfig:
     gravity: float = 9.81
     min_clearance: float = 0.015
     min_speed: float = 0.03
+    motor_torque_share: float | None = None  # None: |tau| <= stall; else the torque-speed line
 
 
 DEFAULT_CONFIG = ReferenceConfig()
@@ -297,7 +298,7 @@ def violation_terms(p: np.ndarray, plan: dict[str, np.ndarray], cfg: Any) -> dic
         "reach": plan["out_of_reach"].sum(-1).max() / VIOLATION_SCALE,
         "zmp": np.maximum(float(cfg.zmp_margin) - plan["margin"], 0.0).max() / VIOLATION_SCALE,
         "speed": np.maximum(np.abs(plan["qd"]) / MAX_SPEED - 1.0, 0.0).max(),
-        "torque": np.maximum(np.abs(plan["tau"]) / MAX_TORQUE - 1.0, 0.0).max(),
+        "torque": torque_excess(plan["tau"], plan["qd"], cfg.motor_torque_share),
         "ground": np.maximum(-swing_low, 0.0).max() / VIOLATION_SCALE,
         "clearance": max(
             float(getattr(cfg, "min_clearance", 0.0)) - mid_swing_clearance(p, cfg), 0.0
@@ -307,6 +308,17 @@ def violation_terms(p: np.ndarray, plan: dict[str, np.ndarray], cfg: Any) -> dic
         / SPEED_SCALE,
     }
     return {k: float(v) for k, v in terms.items()}
+
+
+def torque_excess(tau: np.ndarray, qd: np.ndarray, share: float | None) -> float:
+    """The torque constraint's term: max over samples and joints of |tau| / stall - 1 (share
+    None), or of |tau + (stall / top speed) qd| / stall - share (the motor with its back-EMF);
+    tau, qd (K, 12); 0 when within."""
+    if share is None:
+        load = np.abs(tau) / MAX_TORQUE - 1.0
+    else:
+        load = np.abs(tau + MAX_TORQUE / MAX_SPEED * qd) / MAX_TORQUE - float(share)
+    return float(np.maximum(load, 0.0).max())
 
 
 def evaluate_details(params: Any, config: Any = None) -> dict[str, float]:

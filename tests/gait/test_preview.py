@@ -245,12 +245,40 @@ def test_bad_configs_and_parameters_raise():
         ng.GaitConfig(hip_path="lipm")
     with pytest.raises(ValueError, match="preview_passes"):
         ng.GaitConfig(hip_path="preview", preview_passes=-1)
+    for share in (0.0, 1.5):
+        with pytest.raises(ValueError, match="motor_torque_share"):
+            ng.GaitConfig(motor_torque_share=share)
     with pytest.raises(ValueError, match="T = "):
         check_params(FAST._replace(T=0.2), SMALL)
     check_params(FAST, SMALL)
     with pytest.raises(ValueError, match="T = "):
         check_params(FAST, SMALL.replace(hip_path="seed"))  # T = 0.3 s: the thesis' T >= 0.5
     assert param_bounds(SMALL) is PREVIEW_BOUNDS
+
+
+# The fastest gait of `run_ga.py --pop 100 --hip-path preview --seed 0`'s front (0.284 m/s): its
+# knee runs at 0.98 of its top speed, where the motor's back-EMF takes nearly all its torque.
+FASTEST = [0.274, 0.0777, 0.0153, 0.140, 0.1164, 0.0160]
+
+
+@pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
+def test_motor_torque_share_counts_the_back_emf():
+    """With motor_torque_share the torque constraint bounds |tau + b qd| (b = stall / top speed)
+    by a share of stall: the front's fastest gait, within |tau| <= stall, exceeds the motor at
+    share 1; the 0.25 m/s gait fits it at 1 but not at 0.8; JAX against the NumPy reference."""
+    from naogait_jax.reference import gait as ref
+
+    X = np.array([FASTEST, np.asarray(QUARTER)], np.float32)
+    assert [ref.evaluate_details(x, SMALL)["torque"] for x in X] == [0.0, 0.0]  # |tau| alone
+    for share, fits in ((1.0, [False, True]), (0.8, [False, False])):
+        cfg = SMALL.replace(motor_torque_share=share)
+        got = np.asarray(
+            ng.evaluate(ng.GaitParams.from_array(jnp.asarray(X)), cfg).diagnostics["torque"]
+        )
+        want = [ref.evaluate_details(x.astype(float), cfg)["torque"] for x in X]
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
+        np.testing.assert_array_equal(got == 0, fits)
+    assert got.min() > 0.1  # 0.8 of stall: both over by more than a tenth
 
 
 @pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
