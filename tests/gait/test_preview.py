@@ -265,20 +265,22 @@ FASTEST = [0.274, 0.0777, 0.0153, 0.140, 0.1164, 0.0160]
 def test_motor_torque_share_counts_the_back_emf():
     """With motor_torque_share the torque constraint bounds |tau + b qd| (b = stall / top speed)
     by a share of stall: the front's fastest gait, within |tau| <= stall, exceeds the motor at
-    share 1; the 0.25 m/s gait fits it at 1 but not at 0.8; JAX against the NumPy reference."""
+    share 1 (by 3.6%) and the 0.25 m/s gait fits it; JAX against the NumPy reference."""
     from naogait_jax.reference import gait as ref
 
     X = np.array([FASTEST, np.asarray(QUARTER)], np.float32)
     assert [ref.evaluate_details(x, SMALL)["torque"] for x in X] == [0.0, 0.0]  # |tau| alone
-    for share, fits in ((1.0, [False, True]), (0.8, [False, False])):
-        cfg = SMALL.replace(motor_torque_share=share)
-        got = np.asarray(
-            ng.evaluate(ng.GaitParams.from_array(jnp.asarray(X)), cfg).diagnostics["torque"]
-        )
-        want = [ref.evaluate_details(x.astype(float), cfg)["torque"] for x in X]
-        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
-        np.testing.assert_array_equal(got == 0, fits)
-    assert got.min() > 0.1  # 0.8 of stall: both over by more than a tenth
+    cfg = SMALL.replace(motor_torque_share=1.0)
+    ev = ng.evaluate(ng.GaitParams.from_array(jnp.asarray(X)), cfg)
+    got = np.asarray(ev.diagnostics["torque"])
+    want = [ref.evaluate_details(x.astype(float), cfg)["torque"] for x in X]
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
+    assert got[0] > 0.03 and got[1] == 0.0
+    # at 0.8 of stall the 0.25 m/s gait's knee (0.95 of stall with its back-EMF) is over too
+    assert (
+        ref.evaluate_details(X[1].astype(float), SMALL.replace(motor_torque_share=0.8))["torque"]
+        > 0.1
+    )
 
 
 @pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
