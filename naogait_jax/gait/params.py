@@ -177,6 +177,11 @@ class GaitConfig:
             raise ValueError("zmp_margin must be >= 0 and gravity > 0")
         if self.min_clearance < 0.0 or self.min_speed < 0.0:
             raise ValueError("min_clearance and min_speed must be >= 0")
+        if self.hip_path == "preview" and self.hip_x_offset != 0.0:
+            raise ValueError(
+                "hip_x_offset is the thesis' hip path's (hip_path 'seed'); the preview path "
+                "plans the hip from its ZMP reference"
+            )
         share = self.motor_torque_share
         if share is not None and not 0.0 < share <= 1.0:
             raise ValueError("motor_torque_share must be None or a share of stall in (0, 1]")

@@ -19,6 +19,7 @@ import numpy as np
 
 from naogait_jax.gait.params import GaitConfig, GaitParams
 from naogait_jax.sim import rollout as sim
+from naogait_jax.sim import servo
 from naogait_jax.sim.control_grid import _batch_params, _timeline_fn
 from naogait_jax.sim.layout import ModelError, perturbed_model, sim_model
 from naogait_jax.sim.metrics import SimMetrics
@@ -114,6 +115,7 @@ def robustness(
     config: GaitConfig | None = None,
     *,
     controller: str = "feedforward+balance",
+    balance_gains: servo.BalanceGains | None = None,
     steady_steps: int | None = None,
     backend: str = "auto",
     nthread: int = 2,
@@ -123,12 +125,12 @@ def robustness(
 
     params: GaitParams with scalar or (N,) fields [SI]; key: an int or a JAX PRNG key (the same
     key gives the same numbers); perturbations: the distribution (default
-    `DEFAULT_PERTURBATIONS`); config, controller, steady_steps and nthread as `sim.simulate`
-    (default controller "feedforward+balance"; the model file's solver); backend: "native",
-    "mjx" (jit + vmap over gaits x rollouts, each rollout its own model fields) or "auto"
-    (`sim.default_backend()`: native on a CPU, MJX with an accelerator). return_metrics: also
-    every rollout's `SimMetrics`, each field (N, K) (the verdicts `walks` among them: why a
-    rollout failed). One batched call of N * K rollouts.
+    `DEFAULT_PERTURBATIONS`); config, controller, balance_gains, steady_steps and nthread as
+    `sim.simulate` (default controller "feedforward+balance"; the model file's solver);
+    backend: "native", "mjx" (jit + vmap over gaits x rollouts, each rollout its own model
+    fields) or "auto" (`sim.default_backend()`: native on a CPU, MJX with an accelerator).
+    return_metrics: also every rollout's `SimMetrics`, each field (N, K) (the verdicts `walks`
+    among them: why a rollout failed). One batched call of N * K rollouts.
     """
     if not (isinstance(n_rollouts, int | np.integer) and n_rollouts >= 1):
         raise ValueError(f"n_rollouts must be an int >= 1, got {n_rollouts!r}")
@@ -153,8 +155,8 @@ def robustness(
     )
     if backend == "auto":
         backend = sim.default_backend()
-    m = sim.simulate(tiled, config, controller=controller, backend=backend, nthread=nthread,
-                     disturbance=dist)  # fmt: skip
+    m = sim.simulate(tiled, config, controller=controller, balance_gains=balance_gains,
+                     backend=backend, nthread=nthread, disturbance=dist)  # fmt: skip
     m = SimMetrics(*(np.asarray(v).reshape(n, k) for v in m))
     share = m.walks.mean(axis=1)
     return (share, m) if return_metrics else share

@@ -245,6 +245,8 @@ def test_bad_configs_and_parameters_raise():
         ng.GaitConfig(hip_path="lipm")
     with pytest.raises(ValueError, match="preview_passes"):
         ng.GaitConfig(hip_path="preview", preview_passes=-1)
+    with pytest.raises(ValueError, match="hip_x_offset"):  # the preview path has no use for it
+        ng.GaitConfig(hip_path="preview", hip_x_offset=-0.005)
     for share in (0.0, 1.5):
         with pytest.raises(ValueError, match="motor_torque_share"):
             ng.GaitConfig(motor_torque_share=share)

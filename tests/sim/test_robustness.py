@@ -105,6 +105,23 @@ def test_each_perturbation_alone_moves_the_walk(front_sample) -> None:
         assert ratio >= factor if factor > 1 else ratio <= factor, (label, metric, ratio)
 
 
+@pytest.mark.slow
+def test_balance_gains_reach_the_rollouts(front_sample) -> None:
+    """robustness(balance_gains=): zero gains are the feed-forward alone (the noise reaches only
+    the feedback), the default gains another walk."""
+    from naogait_jax.sim import servo
+
+    g = ng.GaitParams(*front_sample[[3]].T)
+    kw = dict(n_rollouts=1, key=5, steady_steps=2, return_metrics=True)
+    zero = servo.BalanceGains(*([0.0] * len(servo.BalanceGains._fields)))
+    _, on = robustness(g, **kw)
+    _, off = robustness(g, balance_gains=zero, **kw)
+    _, ff = robustness(g, controller="feedforward", **kw)
+    for name in ("forward_speed", "joint_rmse", "energy"):
+        np.testing.assert_allclose(getattr(off, name), getattr(ff, name), rtol=1e-6, err_msg=name)
+    assert abs(float(on.energy[0, 0] / off.energy[0, 0]) - 1) > 1e-2
+
+
 def test_each_component_reaches_its_draws() -> None:
     """A distribution collapsed to a point draws that point, component by component."""
     point = Perturbations(
