@@ -134,6 +134,10 @@ def _prepare_out(
         over = cli_overrides(args)
         if args.robust is not None:
             over["robust"] = dataclasses.replace(saved.robust, n_rollouts=args.robust)
+        if args.robust_select is not None:
+            over["robust"] = dataclasses.replace(
+                over.get("robust", saved.robust), select=args.robust_select
+            )
         for key, value in over.items():
             if key != "generations" and getattr(saved, key) != value:
                 raise UsageError(
@@ -292,7 +296,11 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         return 3
     try:
         res, *population = extract_results(settings, rec)
+        if settings.robust.select and not args.quiet:
+            print(f"[{PROG}] robustness of the {len(res.X)} Pareto gaits on "
+                  f"{settings.robust.select} randomised robots ...", flush=True)  # fmt: skip
         reports = write_results(out, settings, rec, res, population, not args.no_plots)
+        res = reports["selection"]  # --robust-select may have chosen another representative
     except KeyboardInterrupt:
         _err(
             f"interrupted while writing the results; the checkpoint in {out} is complete: "
@@ -323,7 +331,8 @@ def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 rep=i, rep_x=res.X[i], rep_F=res.F[i], rep_violation=float(res.violation[i]),
                 chosen_by=rep["chosen_by"],
             )  # fmt: skip
-            write_results(out, settings, rec, res, population, not args.no_plots)
+            write_results(out, settings, rec, res, population, not args.no_plots,
+                          robustness=reports["robustness"])  # fmt: skip
             if not args.quiet:
                 print(
                     f"[{PROG}] the planner's representative does not walk in simulation: "

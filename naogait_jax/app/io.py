@@ -466,12 +466,16 @@ def servo_command_trajectory(report: dict[str, Any], kp=None, damping=None) -> n
 
 
 def write_gait_exports(
-    out: str | os.PathLike, report: dict[str, Any], kp=None, damping=None
-) -> None:
+    out: str | os.PathLike, report: dict[str, Any], kp=None, damping=None, config=None,
+    robustness: dict[str, Any] | None = None,
+) -> None:  # fmt: skip
     """The representative's joint trajectory (100 Hz) as CSV and NAOqi JSON: the planned angles
     (best_gait_joints.csv, best_gait_naoqi.json) and the servo commands that walk them on servos
     of gains kp, damping (best_gait_commands.csv, best_gait_commands_naoqi.json, which names
-    the gains it assumes; see `servo_command_trajectory`)."""
+    the gains it assumes; see `servo_command_trajectory`) and the balance loop's laws with the
+    gains of config's gait family (`servo.family_gains`). robustness: what the commands file
+    says about the loop, e.g. {"feedforward": share, "feedforward+balance": share, ...} of the
+    gait's randomised rollouts, and whether the gait needs the loop."""
     from naogait_jax.sim import servo
 
     out = Path(out)
@@ -497,7 +501,7 @@ def write_gait_exports(
     # What a robot-side loop at 100 Hz adds to these commands (the simulation's
     # "feedforward+balance", docs/simulation.md), so that it can apply the same feedback.
     rec["balance"] = {
-        "gains": servo.BalanceGains()._asdict(),
+        "gains": servo.family_gains(config)._asdict(),
         "rate_Hz": 100,
         "tilt": "torso tilt about world x (roll) and y (pitch) [rad] (IMU), its rate (gyro)",
         "attitude_feedback": "ankle/hip pitch and roll commands += gain * tilt + rate_gain * rate",
@@ -506,7 +510,12 @@ def write_gait_exports(
         "adaptive_feedforward": "u = command - q_plan; s += feedforward_rate * dt * sum(e u) / "
         f"(sum(u^2) + {servo.FF_EPS}), e = q_plan - q, s in {list(servo.FF_SCALE_RANGE)}, from "
         "1; command += (s - 1) u",
+        "lean": "l += dt * (lean_pitch * pitch, lean_roll * roll), each within "
+        f"+-{servo.LEAN_RANGE} rad, from 0; the ankle pitch and roll of each leg the plan has "
+        "on the ground += l",
     }
+    if robustness is not None:
+        rec["balance"]["robustness"] = robustness
     atomic_write_json(out / COMMANDS_NAOQI_FILE, rec, indent=None)
 
 

@@ -31,10 +31,56 @@ def extract_results(settings: RunSettings, rec: RunRecord):
     return sel, F, v
 
 
+def robust_selection(sel, robustness: np.ndarray, min_robustness: float):
+    """sel (a `pareto.Selection`) with its representative the knee point of the members whose
+    robustness (n,) reaches min_robustness; sel unchanged if none does or it has no members."""
+    from naogait_jax.optim import pareto
+
+    ok = np.flatnonzero(np.asarray(robustness) >= min_robustness)
+    if sel.rep is None or not len(ok):
+        return sel
+    i = int(ok[pareto.knee_point(sel.F[ok]).index])
+    how = (f"knee point of the {len(ok)} of {len(sel.X)} gaits with robustness >= "
+           f"{min_robustness:g} (objectives normalised over those)")  # fmt: skip
+    return sel._replace(rep=i, rep_x=sel.X[i], rep_F=sel.F[i],
+                        rep_violation=float(sel.violation[i]), chosen_by=how)  # fmt: skip
+
+
+def _loop_robustness(settings: RunSettings, sel, extra) -> dict[str, Any] | None:
+    """With robust.select: the representative's robustness with the balance loop (the front's
+    column) and without it (its rollouts on the same robots, feed-forward only), and whether
+    the robot must run the loop."""
+    r = extra.get("robustness")
+    if not settings.robust.select or r is None or sel.rep is None:
+        return None
+    from naogait_jax.gait.params import GaitParams
+    from naogait_jax.sim.robustness import robustness
+
+    p = GaitParams(*np.asarray(sel.rep_x, float)[:, None])
+    k, want = settings.robust.select, settings.robust.min_robustness
+    ff = float(robustness(p, k, settings.seed, config=settings.gait, controller="feedforward")[0])
+    closed = float(r[sel.rep])
+    return {
+        "feedforward": ff,
+        "feedforward+balance": closed,
+        "n_rollouts": k,
+        "key": settings.seed,
+        "needs_balance_loop": bool(ff < want <= closed),
+        "note": f"shares of {k} randomised rollouts that walk (ng.robustness, the default "
+        f"perturbations, 10 steady steps); the gait is robust at >= {want:g}",
+    }
+
+
 def write_results(
-    out: Path, settings: RunSettings, rec: RunRecord, sel, population, plots: bool
-) -> dict[str, Any]:
-    """Every results file of the folder; returns the gait reports for the summary."""
+    out: Path, settings: RunSettings, rec: RunRecord, sel, population, plots: bool,
+    robustness: np.ndarray | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """Every results file of the folder; returns the gait reports for the summary, the
+    selection written ("selection") and the front's robustness ("robustness", or None).
+
+    With robust.select, the front's robustness is measured (unless given: then it is only
+    written, and sel's representative kept) and the representative chosen among the robust
+    gaits (`robust_selection`)."""
     from naogait_jax.app import io
     from naogait_jax.gait.params import SEED_TABLE5, GaitParams
 
@@ -48,13 +94,23 @@ def write_results(
         )
     extra = {}
     if settings.robust.n_rollouts:  # the constraint's own numbers (the same robots)
-        from naogait_jax.sim.robustness import robustness
+        from naogait_jax.sim.robustness import robustness as ng_robustness
 
         r, X = settings.robust, np.asarray(sel.X, float)
-        extra["robustness"] = np.zeros(0) if not len(X) else robustness(
+        extra["robustness"] = np.zeros(0) if not len(X) else ng_robustness(
             GaitParams(*X.T), r.n_rollouts, settings.seed, config=settings.gait,
             steady_steps=r.steady_steps,
         )  # fmt: skip
+    if settings.robust.select:  # after the search: the front on K robots, 10 steady steps
+        from naogait_jax.sim.robustness import robustness as ng_robustness
+
+        if robustness is None:
+            X = np.asarray(sel.X, float)
+            robustness = np.zeros(0) if not len(X) else ng_robustness(
+                GaitParams(*X.T), settings.robust.select, settings.seed, config=settings.gait
+            )  # fmt: skip
+            sel = robust_selection(sel, robustness, settings.robust.min_robustness)
+        extra["robustness"] = robustness
     io.write_pareto_csv(out / io.PARETO_FILE, sel.X, sel.F, sel.violation, sel.rep, extra)
     with timed("report_s"):  # one compiled program serves both gaits
         rep = io.gait_report(sel.rep_x, settings.gait)
@@ -63,11 +119,13 @@ def write_results(
     best = io.best_gait_record(sel, rep, seed, seed_x)
     best.update(algo=settings.algo, generation=rec.generation)
     io.atomic_write_json(out / io.BEST_GAIT_FILE, best)
-    io.write_gait_exports(out, rep, settings.export.servo_kp, settings.export.servo_damping)
+    io.write_gait_exports(out, rep, settings.export.servo_kp, settings.export.servo_damping,
+                          settings.gait, _loop_robustness(settings, sel, extra))  # fmt: skip
     if plots:
         with timed("plots_s"):
             _write_plots(out, settings, hist, sel, population, rep, seed)
-    return {"best": best, "rep": rep, "seed": seed}
+    return {"best": best, "rep": rep, "seed": seed, "selection": sel,
+            "robustness": extra.get("robustness")}  # fmt: skip
 
 
 def _write_plots(out: Path, settings, hist, sel, population, rep, seed) -> None:
@@ -136,6 +194,14 @@ def print_summary(
         print(_table(rows, header))
         if n > 10:
             print(f"... {n - 10} more rows in pareto.csv")
+    r = reports.get("robustness")
+    if r is not None and len(r) and res.rep is not None:
+        v = res.X[:, 1] / res.X[:, 0]
+        ok = r >= settings.robust.min_robustness
+        fastest = f"{v[ok].max():.3f} m/s" if ok.any() else "none"
+        print(f"Robustness (share of randomised rollouts that walk): {ok.sum()} of {n} gaits "
+              f">= {settings.robust.min_robustness:g}, the fastest of them {fastest}; the "
+              f"representative (row {res.rep}, {v[res.rep]:.3f} m/s) {r[res.rep]:.2f}")  # fmt: skip
     rep, seed = reports["rep"], reports["seed"]
     ours = io.seed_units(res.rep_F, rep["diagnostics"])
     theirs = io.seed_units(seed["objectives"], seed["diagnostics"])

@@ -75,11 +75,18 @@ class RobustSettings:
     generation every otherwise feasible gait walks n_rollouts times on robots drawn once for the
     run from its seed (the default perturbations), with the balance controller and
     steady_steps steady steps; a gait whose share of walks falls short of min_robustness is
-    infeasible by the shortfall (added to its violation). n_rollouts 0: off."""
+    infeasible by the shortfall (added to its violation). n_rollouts 0: off.
+
+    select (``--robust-select K``): after the search, every Pareto gait walks K times on the
+    randomised robots of the run's seed (10 steady steps, the balance controller), pareto.csv
+    gets the shares as its robustness column and the representative is the knee point of the
+    gaits that reach min_robustness (of the whole set if none does). The affordable robust
+    search: one batch of rollouts for the front instead of one a generation. 0: off."""
 
     n_rollouts: int = 0
     min_robustness: float = 0.9
     steady_steps: int = 4
+    select: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -263,8 +270,10 @@ def validate_settings(s: RunSettings) -> None:
                 f"n_refine must be in [1, pop_size = {s.pop_size}], got {sec.n_refine}"
             )
     r = s.robust
-    if r.n_rollouts < 0 or not 0 < r.min_robustness <= 1 or r.steady_steps < 1:
-        raise UsageError("robust: n_rollouts >= 0, 0 < min_robustness <= 1, steady_steps >= 1")
+    if r.n_rollouts < 0 or r.select < 0 or not 0 < r.min_robustness <= 1 or r.steady_steps < 1:
+        raise UsageError(
+            "robust: n_rollouts >= 0, select >= 0, 0 < min_robustness <= 1, steady_steps >= 1"
+        )
     if r.n_rollouts and s.algo != "nsga2":
         raise UsageError(f"--robust works with --algo nsga2 only, not {s.algo}")
     from naogait_jax.optim.nsga2 import check_config
@@ -349,6 +358,14 @@ def build_parser(list_baselines: bool = True) -> argparse.ArgumentParser:
         help="roll every feasible gait out K times on randomised robots each generation and "
         "keep those that walk in at least robust.min_robustness (0.9) of them",
     )
+    p.add_argument(
+        "--robust-select",
+        type=_nonneg_int,
+        metavar="K",
+        help="after the search, roll every Pareto gait out K times on randomised robots, write "
+        "the shares to pareto.csv and choose the representative among the gaits that walk in "
+        "at least robust.min_robustness of them",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
     p.add_argument("--verify", action="store_true", help="verify the Pareto set in simulation")
@@ -426,5 +443,7 @@ def resolve_settings(args: argparse.Namespace) -> RunSettings:
             raise UsageError(f"gait: {e}") from None
     if getattr(args, "robust", None) is not None:
         s = dataclasses.replace(s, robust=dataclasses.replace(s.robust, n_rollouts=args.robust))
+    if getattr(args, "robust_select", None) is not None:
+        s = dataclasses.replace(s, robust=dataclasses.replace(s.robust, select=args.robust_select))
     validate_settings(s)
     return s

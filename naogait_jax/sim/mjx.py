@@ -180,7 +180,7 @@ def _mjx_fn(
 
     torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
 
-    def one(qpos0, ctrl, steady, q_plan, qd_plan, fields, push, noise, n: int):
+    def one(qpos0, ctrl, steady, q_plan, qd_plan, stance, fields, push, noise, n: int):
         mx_i = mx.replace(**fields) if randomized else mx
         d = mjx_data(m, mx, n)
         dtype = d.qpos.dtype
@@ -211,8 +211,8 @@ def _mjx_fn(
             return (d, acc, u0, u1), None
 
         def tick(carry, xs):
-            d, acc, scale = carry
-            u01, q, qd, z = xs[:2], xs[2], xs[3], xs[4]
+            d, acc, fb = carry
+            u01, (q, qd, c, z) = xs[:2], xs[2:]
             if balance is not None:
                 r, v = lay.root, lay.root_dof
                 quat, angvel = d.qpos[r + 3 : r + 7], d.qvel[v + 3 : v + 6]
@@ -223,7 +223,8 @@ def _mjx_fn(
                 err = q - q_meas, qd - d.qvel[lay.dof_joints]
                 att = quat, angvel
                 ff = u01[0] - q  # this tick's fed-forward lag
-                off, scale = servo.feedback_step(jnp, scale, *att, *err, ff, balance, nsub * lay.dt)
+                dt = nsub * lay.dt
+                off, fb = servo.feedback_step(jnp, fb, *att, *err, ff, c, balance, dt)
                 u01 = tuple(u + off.astype(u.dtype) for u in u01)
             (d, acc, _, _), _ = jax.lax.scan(
                 substep,
@@ -231,17 +232,18 @@ def _mjx_fn(
                 jnp.asarray(frac, dtype),
                 unroll=nsub if address_keyed else 1,
             )
-            return (d, acc, scale), _observe(jnp, d.qpos, d.sensordata, lay, with_qpos)
+            return (d, acc, fb), _observe(jnp, d.qpos, d.sensordata, lay, with_qpos)
 
         ctrl = ctrl.astype(dtype)
         xs = (ctrl[:-1], ctrl[1:], q_plan[:-1].astype(dtype), qd_plan[:-1].astype(dtype),
-              noise.astype(dtype))  # fmt: skip
-        (_, acc, _), obs = jax.lax.scan(tick, (d, acc0, jnp.ones(1, dtype)), xs)
+              stance[:-1].astype(dtype), noise.astype(dtype))  # fmt: skip
+        fb0 = servo.feedback_init(jnp, (), dtype)
+        (_, acc, _), obs = jax.lax.scan(tick, (d, acc0, fb0), xs)
         return obs, acc
 
-    def batch(qpos0, ctrl, steady, q_plan, qd_plan, fields, push, noise):
+    def batch(qpos0, ctrl, steady, q_plan, qd_plan, stance, fields, push, noise):
         one_n = functools.partial(one, n=qpos0.shape[0])
-        return jax.vmap(one_n)(qpos0, ctrl, steady, q_plan, qd_plan, fields, push, noise)
+        return jax.vmap(one_n)(qpos0, ctrl, steady, q_plan, qd_plan, stance, fields, push, noise)
 
     options = {"xla_gpu_graph_min_graph_size": 1} if xla_graphs else None
     return jax.jit(batch, compiler_options=options)
@@ -259,17 +261,19 @@ def _mjx_rollout(
     impl: str = "jax",
     graph_mode: str | None = None,
     balance: servo.BalanceGains | None = None,
-    plan: tuple[np.ndarray, np.ndarray] | None = None,
+    plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     disturbance=None,
 ) -> tuple[dict, dict]:
     """The MJX (or Warp) rollout of `_native_rollout`'s arguments (plan: the planned joint
-    angles and velocities the feedback tracks, each (N, K+1, 12); disturbance: a
+    angles and velocities the feedback tracks, each (N, K+1, 12), and the planned sole contacts
+    (N, K+1, 2); disturbance: a
     `native.Disturbance`, backend "mjx" only)."""
     x64 = jax.config.jax_enable_x64 and impl == "jax"  # Warp computes in float32 only
     dtype = jnp.float64 if x64 else jnp.float32
     randomized = disturbance is not None
     fn = _mjx_fn(m, nsub, linear, with_qpos, impl, graph_mode, balance, randomized)
-    q, qd = plan if plan is not None else (np.zeros_like(ctrl),) * 2
+    zeros = np.zeros_like(ctrl)
+    q, qd, stance = plan if plan is not None else (zeros, zeros, zeros[..., :2])
     n, n_ticks = ctrl.shape[0], ctrl.shape[1] - 1
     if randomized:
         models = disturbance.models or [m] * n
@@ -278,7 +282,7 @@ def _mjx_rollout(
     else:  # placeholders the compiled function ignores
         fields, push, noise = {}, np.zeros((n, 4)), np.zeros((n, n_ticks, 17))
     fields = {f: np.asarray(v, dtype) for f, v in fields.items()}  # all float fields
-    args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady, q, qd))
+    args = tuple(np.asarray(a, dtype) for a in (qpos0, ctrl, steady, q, qd, stance))
     args = (*args, fields, np.asarray(push, dtype), np.asarray(noise, dtype))
     if sharding is not None:
         # Each device rolls out its own gaits (the vmapped rollout partitions along the batch).

@@ -58,14 +58,14 @@ def _native_rollout(
     nthread: int,
     with_qpos: bool = False,
     balance: servo.BalanceGains | None = None,
-    plan: tuple[np.ndarray, np.ndarray] | None = None,
+    plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     disturbance: Disturbance | None = None,
 ) -> tuple[dict, dict]:
     """Roll out N gaits with mujoco.rollout from rest at qpos0 (N, nq).
 
     ctrl (N, K+1, 12) reference at the ticks; steady (N, 2) energy window [s]; balance: the
     feedback's gains (None: open loop); plan: the planned joint angles and velocities (each
-    (N, K+1, 12)) the feedback tracks; disturbance: per-rollout models, pushes and sensor
+    (N, K+1, 12)) the feedback tracks and the planned sole contacts (N, K+1, 2); disturbance: per-rollout models, pushes and sensor
     noise (closed loop). Returns (observations (N, K, ...) at the end of every tick,
     accumulators (N, ...)).
     """
@@ -99,7 +99,7 @@ def _native_rollout(
             if balance is None and disturbance is None:  # open loop: one call for the walk
                 state, sens = pool.rollout(m, datas, state0, cmd)
             else:
-                ref = (plan[0][a:b], plan[1][a:b])
+                ref = tuple(x[a:b] for x in plan)
                 dist = None if disturbance is None else disturbance.rows(a, b)
                 state, sens = _closed_loop(
                     pool, m, datas, state0, cmd, nsub, balance, lay, ref, dist
@@ -129,7 +129,7 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
     attitude and rate and the joints' angles and velocities off the state (with the
     disturbance's sensor noise) and moves that tick's commands; the disturbance's pushes act
     on the torso. state0 (c, nstate), cmd (c, S, nu) the open-loop commands, plan (q, qd)
-    each (c, K+1, 12) at the ticks; gains None: no feedback (a disturbed open loop); returns
+    each (c, K+1, 12) and contact (c, K+1, 2) at the ticks; gains None: no feedback (a disturbed open loop); returns
     (state (c, S, nstate), sens (c, S, ns))."""
     c, n_step, _ = cmd.shape
     act = nm.actuator_indices(m)
@@ -138,7 +138,7 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
     qj, vj = 1 + lay.qpos_joints, 1 + m.nq + lay.dof_joints  # the joints' angles, velocities
     state = np.empty((c, n_step, state0.shape[1]))
     sens = np.empty((c, n_step, m.nsensordata))
-    s, scale = state0, np.ones((c, 1))
+    s, scale = state0, np.concatenate([np.ones((c, 1)), np.zeros((c, 2))], axis=1)
     models, spec, noise, push_force = m, mujoco.mjtState.mjSTATE_CTRL, None, None
     if dist is not None:
         models = m if dist.models is None else list(dist.models)
@@ -149,7 +149,7 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
         t_sub = np.arange(nsub) * lay.dt
     for k in range(0, n_step, nsub):
         u = cmd[:, k : k + nsub].copy()
-        q_plan, qd_plan = plan[0][:, k // nsub], plan[1][:, k // nsub]
+        q_plan, qd_plan, stance = (x[:, k // nsub] for x in plan)
         quat, angvel, q_meas = s[:, q0 : q0 + 4].copy(), s[:, w0 : w0 + 3], s[:, qj]
         if noise is not None:
             z = noise[k // nsub]
@@ -159,7 +159,7 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
             err = q_plan - q_meas, qd_plan - s[:, vj]
             ff = cmd[:, k, act] - q_plan  # this tick's fed-forward lag
             off, scale = servo.feedback_step(
-                np, scale, quat, angvel, *err, ff, gains, nsub * lay.dt
+                np, scale, quat, angvel, *err, ff, plan[2][:, k // nsub].astype(float), gains, nsub * lay.dt
             )
             u[..., act] += off[:, None]
         if push_force is not None:

@@ -242,13 +242,13 @@ def simulate(
     ref = _reference(params, config, control_rate, settle_time, m, controller)
     balance = None
     if controller == "feedforward+balance":
-        balance = servo.BalanceGains(*(balance_gains or servo.BalanceGains()))
+        balance = servo.BalanceGains(*(balance_gains or servo.family_gains(config)))
     qpos0 = np.stack([initial_state(m, ref.q[i, 0], ref.hip[i, 0]) for i in range(len(ref.q))])
     linear = interpolation == "linear"
     if backend == "native":
         obs, acc = _native_rollout(
             m, qpos0, ref.ctrl, nsub, linear, ref.steady, nthread, record_qpos, balance,
-            (ref.q, ref.qd), disturbance,
+            (ref.q, ref.qd, ref.contact), disturbance,
         )  # fmt: skip
     else:
         impl = "warp" if backend == "warp" else "jax"
@@ -264,7 +264,7 @@ def simulate(
             impl,
             warp_graph_mode,
             balance,
-            (ref.q, ref.qd),
+            (ref.q, ref.qd, ref.contact),
             disturbance,
         )
     obs0 = _initial_obs(m, qpos0, ref.ctrl[:, 0], record_qpos)

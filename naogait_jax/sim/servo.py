@@ -25,8 +25,8 @@ from naogait_jax.sim import model
 
 CONTROLLERS = ("feedforward", "position", "feedforward+balance")
 """`sim.simulate`'s controllers: "feedforward" (default), "position" (the plan as the command)
-and "feedforward+balance" (the feed-forward plus torso-attitude feedback, joint tracking and
-an adaptive feed-forward scale: `BalanceGains`, `feedback_step`)."""
+and "feedforward+balance" (the feed-forward plus torso-attitude feedback, joint tracking, an
+integral of the lean and an adaptive feed-forward scale: `BalanceGains`, `feedback_step`)."""
 
 HIP_YAW_PITCH = (0, 6)  # JOINTS indices of the tied pair
 
@@ -98,9 +98,21 @@ class BalanceGains(NamedTuple):
     A servo 30% softer than assumed needs 1/0.7 of the lag, and s settles that much higher than
     on the nominal robot (docs/simulation.md).
 
-    Units: rad/rad and rad/(rad/s). The defaults were chosen on the sensitivity table
-    (docs/results.md): hip roll feedback did not help there, so it is off, and joint tracking
-    on the roll joints too cost walks there, so it is on the pitch joints only."""
+    Lean (`lean_pitch`, `lean_roll` [1/s]): the torso's tilt is integrated, offset += gain * dt
+    * tilt (within LEAN_RANGE), and the offset is added to the ankle pitch and roll commands of
+    the legs the plan has on the ground. A load the plan does not know (the upper body's centre
+    of mass 10 mm forward) bends the stance leg's servos and pitches the whole robot a little
+    forward for as long as it walks; the swing foot's toe then meets the ground early and the
+    steps land short. The proportional attitude feedback leaves that lean, the integral takes
+    it out. It acts on the stance ankles only: the same offset on the swing ankle would turn
+    the swing foot's toe down by it.
+
+    Units: rad/rad, rad/(rad/s) and 1/s. The defaults (`BalanceGains()`, the thesis' hip path's)
+    were chosen on the sensitivity table (docs/results.md): hip roll feedback did not help
+    there, so it is off, and joint tracking on the roll joints too cost walks there, so it is
+    on the pitch joints only. The preview path's (`PREVIEW_GAINS`) were chosen on randomised
+    rollouts of its front (docs/results.md); `family_gains` picks a config's.
+    """
 
     ankle_pitch: float = 0.3
     ankle_pitch_rate: float = 0.03
@@ -113,8 +125,24 @@ class BalanceGains(NamedTuple):
     leg_pitch: float = 0.5
     leg_pitch_rate: float = 0.02
     feedforward_rate: float = 5.0
+    lean_pitch: float = 0.0
+    lean_roll: float = 0.0
 
 
+# The preview path's plans are dynamically consistent (their ZMP stays on the feet), so the loop
+# holds them stiffly and takes the lean out; on the thesis path's (ZMP 35-52 mm off) the same
+# gains cost walks (docs/results.md), so its gains stay the defaults.
+PREVIEW_GAINS = BalanceGains(leg_pitch=3.0, leg_pitch_rate=0.02, lean_pitch=3.0, lean_roll=3.0)
+
+
+def family_gains(config=None) -> BalanceGains:
+    """The balance gains of a `GaitConfig`'s gait family: PREVIEW_GAINS for hip_path "preview",
+    else `BalanceGains()` (also for config None)."""
+    preview = config is not None and getattr(config, "hip_path", "seed") == "preview"
+    return PREVIEW_GAINS if preview else BalanceGains()
+
+
+LEAN_RANGE = 0.1  # [rad] the lean offset stays within +-this (a few degrees is all a walk needs)
 FF_EPS = 1e-4  # [rad^2] keeps the adaptation's step finite where the plan feeds nothing forward
 FF_SCALE_RANGE = (0.2, 3.0)  # the adaptive feed-forward's scale stays within these
 
@@ -133,21 +161,24 @@ _BALANCE_JOINTS = {
 _LEG_PITCH = [2, 3, 4, 8, 9, 10]  # hip, knee and ankle pitch of both legs (JOINTS indices)
 
 
+def _tilt(xp, quat):
+    """(pitch, roll) [rad] of a torso orientation quat (..., 4) (w, x, y, z): its z axis's tilt
+    towards world +x and -y, small-angle exact enough at the few degrees a walk shows."""
+    w, x, y, z = (quat[..., i] for i in range(4))
+    up_x = 2.0 * (x * z + w * y)
+    up_y = 2.0 * (y * z - w * x)
+    return xp.arcsin(xp.clip(up_x, -1.0, 1.0)), -xp.arcsin(xp.clip(up_y, -1.0, 1.0))
+
+
 def balance_offsets(xp, quat, angvel, gains: BalanceGains, q_err=None, qd_err=None):
     """(..., 12) [rad] command offsets from the torso's attitude and the joints' tracking:
     quat (..., 4) (w, x, y, z) torso orientation in the world, angvel (..., 3) [rad/s] its
     angular velocity in the torso frame (MuJoCo's free-joint qvel); q_err, qd_err (..., 12)
     [rad, rad/s] planned minus measured joint angles and velocities (None: no joint tracking).
     xp: numpy or jax.numpy."""
-    w, x, y, z = (quat[..., i] for i in range(4))
-    # Tilt of the torso's z axis towards world +x (pitch) and +y (-roll), small-angle exact
-    # enough at the few degrees a walk shows; rates from the gyro (torso frame ~ world frame).
-    up_x = 2.0 * (x * z + w * y)
-    up_y = 2.0 * (y * z - w * x)
-    tilt = {
-        "pitch": (xp.arcsin(xp.clip(up_x, -1.0, 1.0)), angvel[..., 1]),
-        "roll": (-xp.arcsin(xp.clip(up_y, -1.0, 1.0)), angvel[..., 0]),
-    }
+    pitch, roll = _tilt(xp, quat)
+    # Rates from the gyro (torso frame ~ world frame at the few degrees a walk shows).
+    tilt = {"pitch": (pitch, angvel[..., 1]), "roll": (roll, angvel[..., 0])}
     out = 0.0
     for (name, axis), joints in _BALANCE_JOINTS.items():
         angle, rate = tilt[axis]
@@ -163,17 +194,41 @@ def balance_offsets(xp, quat, angvel, gains: BalanceGains, q_err=None, qd_err=No
     return out
 
 
-def feedback_step(xp, scale, quat, angvel, q_err, qd_err, ff, gains: BalanceGains, dt: float):
-    """One control tick of `controller="feedforward+balance"`: (command offsets (..., 12)
-    [rad], the adapted feed-forward scale (..., 1)).
+_STANCE_ANKLES = ((4, 5), (10, 11))  # (pitch, roll) JOINTS indices of the left, right ankle
 
-    scale (..., 1) the scale so far (1 at the start); quat, angvel the torso's attitude and
+
+def feedback_init(xp, shape=(), dtype=float):
+    """The feedback's state at the start of a walk, (*shape, 3): the feed-forward scale (1)
+    and the lean offsets about pitch and roll (0) [rad]."""
+    return xp.concatenate([xp.ones((*shape, 1), dtype), xp.zeros((*shape, 2), dtype)], axis=-1)
+
+
+def feedback_step(
+    xp, state, quat, angvel, q_err, qd_err, ff, stance, gains: BalanceGains, dt: float
+):
+    """One control tick of `controller="feedforward+balance"`: (command offsets (..., 12)
+    [rad], the new state (..., 3)).
+
+    state (..., 3) the feedback's state so far (`feedback_init`: the adaptive feed-forward's
+    scale, the lean offsets about pitch and roll [rad]); quat, angvel the torso's attitude and
     rate (`balance_offsets`); q_err, qd_err (..., 12) planned minus measured joint angles and
     velocities; ff (..., 12) [rad] this tick's fed-forward lag (command minus planned angle);
-    dt [s] the control period. xp: numpy or jax.numpy.
+    stance (..., 2) the plan's left, right sole contact (1 on the ground, 0 in swing); dt [s]
+    the control period. xp: numpy or jax.numpy.
     """
+    scale, lean = state[..., :1], state[..., 1:]
     num = xp.sum(q_err * ff, axis=-1, keepdims=True)
     den = xp.sum(ff * ff, axis=-1, keepdims=True) + FF_EPS
     scale = xp.clip(scale + gains.feedforward_rate * dt * num / den, *FF_SCALE_RANGE)
+    pitch, roll = _tilt(xp, quat)
+    rate = xp.stack([gains.lean_pitch * pitch, gains.lean_roll * roll], axis=-1)
+    lean = xp.clip(lean + dt * rate, -LEAN_RANGE, LEAN_RANGE)
     off = balance_offsets(xp, quat, angvel, gains, q_err, qd_err) + (scale - 1.0) * ff
-    return off, scale
+    # The lean on the planned stance ankles: (12, 2, 2) picks (leg, axis) for each joint.
+    pick = np.zeros((12, 2, 2))
+    for leg, joints in enumerate(_STANCE_ANKLES):
+        for axis, j in enumerate(joints):
+            pick[j, leg, axis] = 1.0
+    on = stance[..., :, None] * lean[..., None, :]  # (..., leg, axis)
+    off = off + xp.einsum("jla,...la->...j", xp.asarray(pick, on.dtype), on)
+    return off, xp.concatenate([scale, lean], axis=-1)
