@@ -700,6 +700,46 @@ def test_robust_run_writes_its_robustness_and_refuses_the_gradient_algos(
 
 
 @pytest.mark.slow
+def test_robust_select_scores_the_front_and_says_what_the_robot_must_run(
+    tmp_path, small_config, capsys
+):
+    """--robust-select K: after a plain search every Pareto gait gets its robustness in
+    pareto.csv, the representative is one that reaches min_robustness where any does, and the
+    commands file gives its robustness with and without the balance loop."""
+    out = tmp_path / "select"
+    args = [*BUDGET, "--config", small_config, "--robust-select", "4", "--out", out,
+            "--no-plots", "--seed", SEED]  # fmt: skip
+    code = cli.main([*map(str, args), "--quiet"])
+    assert code == 0, capsys.readouterr().err[-3000:]
+    saved = json.loads((out / io.CONFIG_FILE).read_text())
+    assert saved["robust"]["select"] == 4 and saved["robust"]["n_rollouts"] == 0
+    header, rows = read_rows(out / io.PARETO_FILE)
+    assert header[-1] == "robustness" and rows
+    rob = [float(r[-1]) for r in rows]
+    rep = [float(r[-1]) for r in rows if r[header.index("representative")] == "1"]
+    want = saved["robust"]["min_robustness"]
+    assert len(rep) == 1 and (rep[0] >= want or max(rob) < want), (rep, rob)
+    loop = json.loads((out / io.COMMANDS_NAOQI_FILE).read_text())["balance"]["robustness"]
+    assert loop["feedforward+balance"] == rep[0] and 0 <= loop["feedforward"] <= 1
+    assert loop["n_rollouts"] == 4 and loop["key"] == SEED
+    assert loop["needs_balance_loop"] == (loop["feedforward"] < want <= rep[0])
+
+
+def test_robust_selection_picks_the_knee_of_the_robust_gaits():
+    from naogait_jax.app.report import robust_selection
+    from naogait_jax.optim import pareto
+
+    F = np.array([[0.0, 1.0, 1.0], [0.1, 0.1, 0.1], [1.0, 0.0, 0.5], [0.5, 0.6, 0.0]])
+    sel = pareto.select(np.arange(12.0).reshape(4, 3), F, np.zeros(4))
+    assert sel.F[sel.rep].tolist() == [0.1, 0.1, 0.1]  # the knee of all four
+    r = np.where((sel.F == [0.1, 0.1, 0.1]).all(axis=1), 0.5, 1.0)  # ... is not robust
+    got = robust_selection(sel, r, 0.9)
+    assert r[got.rep] >= 0.9 and got.rep_x.tolist() == sel.X[got.rep].tolist()
+    assert "robustness >= 0.9" in got.chosen_by
+    assert robust_selection(sel, np.zeros(4), 0.9) == sel  # none robust: unchanged
+
+
+@pytest.mark.slow
 def test_exported_commands_name_their_gains_and_the_balance_loop(full_run):
     """best_gait_commands_naoqi.json carries the servo gains the commands assume and the
     balance controller's gains and laws, for a robot-side loop to apply."""
