@@ -65,9 +65,9 @@ def _native_rollout(
 
     ctrl (N, K+1, 12) reference at the ticks; steady (N, 2) energy window [s]; balance: the
     feedback's gains (None: open loop); plan: the planned joint angles and velocities (each
-    (N, K+1, 12)) the feedback tracks and the planned sole contacts (N, K+1, 2); disturbance: per-rollout models, pushes and sensor
-    noise (closed loop). Returns (observations (N, K, ...) at the end of every tick,
-    accumulators (N, ...)).
+    (N, K+1, 12)) the feedback tracks and the planned sole contacts (N, K+1, 2); disturbance:
+    per-rollout models, pushes and sensor noise (closed loop). Returns (observations
+    (N, K, ...) at the end of every tick, accumulators (N, ...)).
     """
     from mujoco import rollout as mjr
 
@@ -129,8 +129,8 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
     attitude and rate and the joints' angles and velocities off the state (with the
     disturbance's sensor noise) and moves that tick's commands; the disturbance's pushes act
     on the torso. state0 (c, nstate), cmd (c, S, nu) the open-loop commands, plan (q, qd)
-    each (c, K+1, 12) and contact (c, K+1, 2) at the ticks; gains None: no feedback (a disturbed open loop); returns
-    (state (c, S, nstate), sens (c, S, ns))."""
+    each (c, K+1, 12) and the sole contacts (c, K+1, 2) at the ticks; gains None: no feedback
+    (a disturbed open loop); returns (state (c, S, nstate), sens (c, S, ns))."""
     c, n_step, _ = cmd.shape
     act = nm.actuator_indices(m)
     q0 = 1 + lay.root + 3  # the quaternion in the state vector (after time)
@@ -138,7 +138,7 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
     qj, vj = 1 + lay.qpos_joints, 1 + m.nq + lay.dof_joints  # the joints' angles, velocities
     state = np.empty((c, n_step, state0.shape[1]))
     sens = np.empty((c, n_step, m.nsensordata))
-    s, scale = state0, np.concatenate([np.ones((c, 1)), np.zeros((c, 2))], axis=1)
+    s, fb = state0, servo.feedback_init(np, (c,))
     models, spec, noise, push_force = m, mujoco.mjtState.mjSTATE_CTRL, None, None
     if dist is not None:
         models = m if dist.models is None else list(dist.models)
@@ -158,8 +158,8 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
         if gains is not None:
             err = q_plan - q_meas, qd_plan - s[:, vj]
             ff = cmd[:, k, act] - q_plan  # this tick's fed-forward lag
-            off, scale = servo.feedback_step(
-                np, scale, quat, angvel, *err, ff, plan[2][:, k // nsub].astype(float), gains, nsub * lay.dt
+            off, fb = servo.feedback_step(
+                np, fb, quat, angvel, *err, ff, stance.astype(float), gains, nsub * lay.dt
             )
             u[..., act] += off[:, None]
         if push_force is not None:
