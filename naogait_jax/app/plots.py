@@ -1,4 +1,5 @@
-"""Figures of a run (matplotlib, Agg backend, PNG): Pareto front, history, ZMP, joints, paths.
+"""Figures of a run (matplotlib, Agg backend, PNG): Pareto front, history, robustness, ZMP,
+joints, paths.
 
 Every function takes host (NumPy) arrays in SI units, draws in the units a reader compares
 with the seed (mm, degrees), writes one PNG and returns its path. Nothing here computes a gait.
@@ -239,6 +240,41 @@ def plot_history(path, history: dict[str, np.ndarray], title: str = "") -> Path:
         ax.grid(alpha=0.3)
         if len(g) > 1:
             ax.set_xlim(g.min() - 0.02 * np.ptp(g), g.max() + 0.02 * np.ptp(g))
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- robustness
+
+
+def plot_robustness(
+    path, speed: np.ndarray, robustness: np.ndarray, min_robustness: float,
+    rep: int | None = None, n_rollouts: int | None = None, title: str = "",
+) -> Path:  # fmt: skip
+    """The front's robustness against its planned speed: speed (n,) [m/s], robustness (n,) the
+    share of randomised rollouts that walk; min_robustness the line a robust gait reaches; rep
+    the representative's row."""
+    v, r = np.asarray(speed, float), np.asarray(robustness, float)
+    ok = r >= min_robustness
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    ax.scatter(v[ok], r[ok], s=22, c="tab:green", label=f"robust (>= {min_robustness:g})")
+    ax.scatter(v[~ok], r[~ok], s=22, c="tab:red", label="not robust")
+    if rep is not None:
+        ax.scatter(v[rep], r[rep], s=160, facecolors="none", edgecolors="k", lw=1.5,
+                   label="representative")  # fmt: skip
+    if ok.any():
+        i = int(np.argmax(np.where(ok, v, -np.inf)))
+        arrow = dict(arrowstyle="->")
+        ax.annotate(f"fastest robust: {v[i]:.3f} m/s", (v[i], r[i]), xytext=(-20, -55),
+                    textcoords="offset points", ha="right", arrowprops=arrow)  # fmt: skip
+    ax.axhline(min_robustness, c="0.5", ls="--", lw=1)
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_xlabel("planned speed H / T [m/s]")
+    k = f" of {n_rollouts}" if n_rollouts else ""
+    ax.set_ylabel(f"robustness (share{k} randomised rollouts that walk)")
+    ax.set_title("Robustness of the Pareto gaits" + (f": {title}" if title else ""), fontsize=11)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
 

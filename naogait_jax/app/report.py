@@ -123,13 +123,13 @@ def write_results(
                           settings.gait, _loop_robustness(settings, sel, extra))  # fmt: skip
     if plots:
         with timed("plots_s"):
-            _write_plots(out, settings, hist, sel, population, rep, seed)
+            _write_plots(out, settings, hist, sel, population, rep, seed, extra.get("robustness"))
     return {"best": best, "rep": rep, "seed": seed, "selection": sel,
             "robustness": extra.get("robustness")}  # fmt: skip
 
 
-def _write_plots(out: Path, settings, hist, sel, population, rep, seed) -> None:
-    """The run's five figures under out/plots."""
+def _write_plots(out: Path, settings, hist, sel, population, rep, seed, robustness=None) -> None:
+    """The run's five figures under out/plots, and with a robustness column a sixth."""
     from naogait_jax.app import io, plots
     from naogait_jax.gait.robot import JOINT_LIMITS, JOINTS
 
@@ -147,6 +147,11 @@ def _write_plots(out: Path, settings, hist, sel, population, rep, seed) -> None:
     ankles = traj["ankles"]
     plots.plot_pareto(d / "pareto.png", sel.F, sel.rep, **pareto)
     plots.plot_history(d / "hypervolume.png", hist, title=title)
+    if robustness is not None and len(robustness):
+        r = settings.robust
+        k = r.select or r.n_rollouts
+        plots.plot_robustness(d / "robustness.png", sel.X[:, 1] / sel.X[:, 0], robustness,
+                              r.min_robustness, sel.rep, k, title=title)  # fmt: skip
     plots.plot_zmp(d / "zmp.png", rep["plan"], title="representative gait: ZMP")
     plots.plot_joints(d / "joints.png", traj["t"], traj["q"], JOINT_LIMITS, JOINTS,
                       title="representative gait: joint angles at 100 Hz")  # fmt: skip
