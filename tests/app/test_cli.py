@@ -90,6 +90,7 @@ def test_run_writes_every_file(full_run):
         png = full_run / io.PLOTS_DIR / name
         assert png.is_file() and png.stat().st_size > 10_000, name
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (full_run / io.PLOTS_DIR / "robustness.png").exists()  # no robustness column
     assert not list(full_run.glob(".*.tmp")), "temporary files left behind"
 
 
@@ -708,7 +709,7 @@ def test_robust_select_scores_the_front_and_says_what_the_robot_must_run(
     commands file gives its robustness with and without the balance loop."""
     out = tmp_path / "select"
     args = [*BUDGET, "--config", small_config, "--robust-select", "4", "--out", out,
-            "--no-plots", "--seed", SEED]  # fmt: skip
+            "--seed", SEED]  # fmt: skip
     code = cli.main([*map(str, args), "--quiet"])
     assert code == 0, capsys.readouterr().err[-3000:]
     saved = json.loads((out / io.CONFIG_FILE).read_text())
@@ -723,6 +724,8 @@ def test_robust_select_scores_the_front_and_says_what_the_robot_must_run(
     assert loop["feedforward+balance"] == rep[0] and 0 <= loop["feedforward"] <= 1
     assert loop["n_rollouts"] == 4 and loop["key"] == SEED
     assert loop["needs_balance_loop"] == (loop["feedforward"] < want <= rep[0])
+    png = out / io.PLOTS_DIR / "robustness.png"  # the front's robustness against its speed
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_robust_selection_picks_the_knee_of_the_robust_gaits():
