@@ -195,6 +195,11 @@ def balance_offsets(xp, quat, angvel, gains: BalanceGains, q_err=None, qd_err=No
 
 
 _STANCE_ANKLES = ((4, 5), (10, 11))  # (pitch, roll) JOINTS indices of the left, right ankle
+# (12, leg, axis): 1 where a joint is that leg's ankle about that axis (the lean's joints).
+_LEAN_PICK = np.zeros((12, 2, 2))
+for _leg, _joints in enumerate(_STANCE_ANKLES):
+    for _axis, _j in enumerate(_joints):
+        _LEAN_PICK[_j, _leg, _axis] = 1.0
 
 
 def feedback_init(xp, shape=(), dtype=float):
@@ -224,11 +229,6 @@ def feedback_step(
     rate = xp.stack([gains.lean_pitch * pitch, gains.lean_roll * roll], axis=-1)
     lean = xp.clip(lean + dt * rate, -LEAN_RANGE, LEAN_RANGE)
     off = balance_offsets(xp, quat, angvel, gains, q_err, qd_err) + (scale - 1.0) * ff
-    # The lean on the planned stance ankles: (12, 2, 2) picks (leg, axis) for each joint.
-    pick = np.zeros((12, 2, 2))
-    for leg, joints in enumerate(_STANCE_ANKLES):
-        for axis, j in enumerate(joints):
-            pick[j, leg, axis] = 1.0
-    on = stance[..., :, None] * lean[..., None, :]  # (..., leg, axis)
-    off = off + xp.einsum("jla,...la->...j", xp.asarray(pick, on.dtype), on)
+    on = stance[..., :, None] * lean[..., None, :]  # (..., leg, axis): on the stance legs only
+    off = off + xp.einsum("jla,...la->...j", xp.asarray(_LEAN_PICK, on.dtype), on)
     return off, xp.concatenate([scale, lean], axis=-1)
