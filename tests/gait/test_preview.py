@@ -40,12 +40,28 @@ def _hip_on_grid(p: ng.GaitParams, extra: jnp.ndarray, config: ng.GaitConfig):
     return tl, t, hip(t), hip(extra), ref
 
 
-def _jets(f, t):
-    """f, f', f'' at the times t (K,) by forward-mode autodiff (each (K, ...))."""
+def _jet(f, t):
+    """(f, f', f'') at the times t (K,) by forward-mode autodiff (each (K, ...))."""
     one = jnp.ones(())
     first = lambda s: jax.jvp(f, (s,), (one,))
     jet = lambda ti: (lambda r: (r[0][0], r[0][1], r[1][1]))(jax.jvp(first, (ti,), (one,)))
-    return [np.asarray(a) for a in jax.vmap(jet)(t)]
+    return jax.vmap(jet)(t)
+
+
+@jax.jit
+def _lipm_jets(path: PV.LipmPath, t: jnp.ndarray):
+    """`_jet` of a pendulum path's position, compiled: a property test's examples reuse it
+    (eager, the jets dispatch op by op for about a second an example)."""
+    return _jet(lambda s: PV.lipm_position(path, s), t)
+
+
+_timeline = jax.jit(timeline, static_argnums=1)
+_lipm_path = jax.jit(PV.lipm_path)
+
+
+def _jets(path: PV.LipmPath, t) -> list[np.ndarray]:
+    """[x, x', x''] of a pendulum path at the times t (K,), host arrays (each (K, 2))."""
+    return [np.asarray(a) for a in _lipm_jets(path, jnp.asarray(t))]
 
 
 def _gait(u) -> ng.GaitParams:
@@ -62,18 +78,18 @@ def test_pendulum_path_puts_its_zmp_on_the_reference_and_rests_at_both_ends(u, f
     single support, between the ankles at the start and the end."""
     with jax.enable_x64(True):
         p = _gait(u)
-        tl = timeline(p, SMALL.replace(preview_passes=0))
+        tl = _timeline(p, SMALL.replace(preview_passes=0))
         lr = tl.hip_lipm
         t = jnp.concatenate([jnp.asarray(fracs) * tl.t_end, lr.t[1:6], jnp.stack([0.0, tl.t_end])])
-        x, _, xdd = _jets(lambda s: PV.lipm_position(lr, s), t)
+        x, _, xdd = _jets(lr, t)
         p_ref = np.asarray(jax.vmap(lambda s: PV.zmp_reference(lr, s))(t))
         np.testing.assert_allclose(x - xdd / float(lr.omega) ** 2, p_ref, atol=LIPM_TOL)
-        _, v_ends, _ = _jets(lambda s: PV.lipm_position(lr, s), jnp.stack([0.0, tl.t_end]))
+        _, v_ends, _ = _jets(lr, jnp.stack([0.0, tl.t_end]))
         np.testing.assert_allclose(v_ends, 0.0, atol=LIPM_TOL)
         # Left limits at the knots equal the values there (the evaluation takes the right side).
         knots = lr.t[1:6]
-        left = _jets(lambda s: PV.lipm_position(lr, s), knots - 1e-9)
-        at = _jets(lambda s: PV.lipm_position(lr, s), knots)
+        left = _jets(lr, knots - 1e-9)
+        at = _jets(lr, knots)
         for order, tol in enumerate((1e-9, 1e-7, 1e-3)):
             np.testing.assert_allclose(left[order], at[order], atol=tol, err_msg=str(order))
         mid2 = tl.step_start[1] + 0.5 * tl.T1
@@ -94,16 +110,15 @@ def test_correction_is_the_rest_to_rest_pendulum_of_its_reference(seed):
         knots = jnp.asarray(np.cumsum(rng.uniform(0.005, 0.3, 30)))
         u = jnp.asarray(rng.normal(0.0, 0.01, (30, 2)))
         w = float(rng.uniform(4.0, 9.0))
-        c = PV.lipm_path(knots, u, jnp.asarray(w))
-        f = lambda s: PV.lipm_position(c, s)
+        c = _lipm_path(knots, u, jnp.asarray(w))
         t = jnp.asarray(np.sort(rng.uniform(float(knots[0]), float(knots[-1]), 20)))
         t = jnp.concatenate([t, knots])
-        x, _, xdd = _jets(f, t)
+        x, _, xdd = _jets(c, t)
         u_t = np.stack([np.interp(t, knots, u[:, j]) for j in range(2)], -1)
         np.testing.assert_allclose(x - xdd / w**2, u_t, atol=LIPM_TOL)
-        _, v_ends, _ = _jets(f, knots[jnp.asarray([0, -1])])
+        _, v_ends, _ = _jets(c, knots[jnp.asarray([0, -1])])
         np.testing.assert_allclose(v_ends, 0.0, atol=LIPM_TOL)
-        left, at = _jets(f, knots[1:-1] - 1e-9), _jets(f, knots[1:-1])
+        left, at = _jets(c, knots[1:-1] - 1e-9), _jets(c, knots[1:-1])
         for order, tol in enumerate((1e-9, 1e-7, 1e-3)):
             np.testing.assert_allclose(left[order], at[order], atol=tol, err_msg=str(order))
 
@@ -179,6 +194,7 @@ def test_gradients_match_central_differences():
             assert dg[i] == pytest.approx(fd, rel=1e-5, abs=1e-9), i
 
 
+@pytest.mark.slow  # compiles a whole float64 plan (about 13 s on one core)
 def test_com_above_hip_is_the_standing_robots():
     """robot.COM_ABOVE_HIP, the pendulum's height above the hip, against the whole-body centre
     of mass of the model standing with its ankles under the hips at Z2 = 0.180 m."""
