@@ -202,8 +202,9 @@ def _read_checkpoint(path: Path, settings: RunSettings) -> RunRecord:
         raise io.CheckpointError(f"incomplete (no {', '.join(missing)})")
     saved = dict(meta.get("settings", {}))
     now = settings.to_dict()
-    saved.pop("generations", None)
-    now.pop("generations", None)
+    for d in (saved, now):  # generations may grow; "resolved" is derived (older runs lack it)
+        d.pop("generations", None)
+        d.pop("resolved", None)
     if json.dumps(saved, sort_keys=True) != json.dumps(io.to_jsonable(now), sort_keys=True):
         raise UsageError(
             f"the checkpoint {str(path)!r} was made with other settings than its "

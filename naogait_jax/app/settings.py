@@ -144,7 +144,17 @@ class RunSettings:
     robust: RobustSettings = dataclasses.field(default_factory=RobustSettings)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The settings as config.json holds them, with a "resolved" section: what the family
+        defaults (the gait's None fields) and the balance controller came to. It is derived,
+        for a reader: `settings_from_dict` ignores it."""
+        from naogait_jax.sim import servo
+
+        d = dataclasses.asdict(self)
+        d["resolved"] = {
+            "gait": {"double_support_fraction": self.gait.beta, "swing_profile": self.gait.swing},
+            "balance_gains": servo.family_gains(self.gait)._asdict(),
+        }
+        return d
 
 
 def _section_classes() -> dict[str, type]:
@@ -215,6 +225,9 @@ def _build_section(cls: type, base: Any, values: Any, where: str) -> Any:
         raise UsageError(f"{where}: {e}") from None
 
 
+RESOLVED = "resolved"  # config.json's derived section
+
+
 def settings_from_dict(
     d: Any, base: RunSettings | None = None, where: str = "config"
 ) -> RunSettings:
@@ -225,6 +238,8 @@ def settings_from_dict(
     sections = _section_classes()
     changes: dict[str, Any] = {}
     for key, value in d.items():
+        if key == RESOLVED:  # derived from the sections (`RunSettings.to_dict`), not a setting
+            continue
         if key in sections:
             changes[key] = _build_section(sections[key], getattr(base, key), value, key)
         elif key in _TOP_TYPES:

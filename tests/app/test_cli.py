@@ -102,6 +102,7 @@ def test_config_json_round_trips(full_run):
     assert s.gait.n_steps == 3 and s.gait.samples_per_step == 16
     # The default preset is the default optimiser (--preset seed gives the thesis').
     assert (s.nsga2.crossover_prob, s.nsga2.mutation_prob, s.nsga2.eta_crossover) == (0.9, 1.0, 2)
+    assert s == cli.settings_from_dict(s.to_dict())  # the derived section is not read back
     info = json.loads((full_run / io.RUN_INFO_FILE).read_text())
     assert info["status"] == "complete" and info["generation"] == 4
     assert len(info["ref_point"]) == 3
@@ -726,6 +727,24 @@ def test_robust_select_scores_the_front_and_says_what_the_robot_must_run(
     assert loop["needs_balance_loop"] == (loop["feedforward"] < want <= rep[0])
     png = out / io.PLOTS_DIR / "robustness.png"  # the front's robustness against its speed
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_config_json_says_what_the_family_defaults_resolved_to():
+    """The gait's None fields are written as None (the family's default, whatever it becomes)
+    and, in the derived "resolved" section, as the values the run used, with the balance
+    controller's gains; reading the file back ignores that section."""
+    from naogait_jax.app.settings import RunSettings
+    from naogait_jax.gait.params import GaitConfig
+    from naogait_jax.sim import servo
+
+    for path, beta, swing, gains in (("seed", 0.2, "seed", servo.BalanceGains()),
+                                     ("preview", 0.1, "cruise", servo.PREVIEW_GAINS)):  # fmt: skip
+        s = RunSettings(gait=GaitConfig(hip_path=path))
+        d = json.loads(json.dumps(io.to_jsonable(s.to_dict())))
+        assert d["gait"]["double_support_fraction"] is None and d["gait"]["swing_profile"] is None
+        assert d["resolved"]["gait"] == {"double_support_fraction": beta, "swing_profile": swing}
+        assert d["resolved"]["balance_gains"] == gains._asdict()
+        assert cli.settings_from_dict(d) == s
 
 
 def test_robust_selection_picks_the_knee_of_the_robust_gaits():
