@@ -163,9 +163,11 @@ def simulate(
       controller: what the servos are commanded (`naogait_jax.sim.servo`): "feedforward" (default:
         the planned angles plus the lag that makes the planned torques, q + (tau + b qd) / kp,
         with the gains of the model file), "position" (the planned angles alone) or
-        "feedforward+balance" (the feed-forward plus torso-attitude feedback, joint tracking
-        and an adaptive feed-forward scale at every tick: `servo.feedback_step`).
-      balance_gains: that feedback's `servo.BalanceGains` (default: its defaults).
+        "feedforward+balance" (the feed-forward plus torso-attitude feedback, joint tracking,
+        the lean's integral and an adaptive feed-forward scale at every tick:
+        `servo.feedback_step`).
+      balance_gains: that feedback's `servo.BalanceGains` (default: the gait family's,
+        `servo.family_gains(config)`).
       steady_steps: override the number of steady steps (n_steps = steady_steps + 1).
       backend: "mjx" (jit + vmap, any JAX device), "warp" (the same through MJX's MuJoCo Warp
         implementation: needs warp-lang; an NVIDIA GPU or the CPU; float32), "native"
