@@ -135,14 +135,16 @@ def test_mjx_agrees_with_native(native, mjx_metrics) -> None:
     _assert_agrees_with_native(native[0], mjx_metrics)
 
 
+# The warp conditions are strings: pytest evaluates them when the test runs, not when it collects
+# the file (importing MuJoCo Warp costs each worker about 10 s).
 @pytest.mark.slow
-@pytest.mark.skipif(not sim.warp_available(), reason="needs warp-lang (MJX's MuJoCo Warp)")
+@pytest.mark.skipif("not sim.warp_available()", reason="needs warp-lang (MJX's MuJoCo Warp)")
 def test_warp_agrees_with_native(native) -> None:
     b = sim.simulate(_params(), SHORT, backend="warp", settle_time=SETTLE)
     _assert_agrees_with_native(native[0], b)
 
 
-@pytest.mark.skipif(not sim.warp_available(), reason="needs warp-lang (MJX's MuJoCo Warp)")
+@pytest.mark.skipif("not sim.warp_available()", reason="needs warp-lang (MJX's MuJoCo Warp)")
 def test_warp_buffers_hold_both_soles_pressed_into_the_floor() -> None:
     # MuJoCo Warp's box-plane collision makes a contact at every corner below the floor, where
     # native MuJoCo keeps the deepest 4. Both soles sunk deeper than they are thick (as in falls)
@@ -505,7 +507,7 @@ def test_exported_commands_are_what_the_simulation_sends() -> None:
     np.testing.assert_allclose((stiff - q)[inside], (cmd - q)[inside] / 2, atol=1e-9)
 
 
-@pytest.mark.skipif(sim.warp_available(), reason="the message is about warp-lang being absent")
+@pytest.mark.skipif("sim.warp_available()", reason="the message is about warp-lang being absent")
 def test_no_warp_message_without_the_warp_extra() -> None:
     import subprocess
     import sys
