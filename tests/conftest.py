@@ -12,22 +12,12 @@ worker, and the whole suite takes half the time it takes in one process.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from naogait_jax.app.devices import CACHE_ENV_VAR, DEFAULT_CACHE_DIR
-
 DATA = Path(__file__).resolve().parent / "data"
-
-# Each pytest-xdist worker its own persistent compilation cache (the command line's, which the
-# in-process and subprocess runs share): JAX writes a cache entry in place, and a worker that
-# read an entry the other was still writing aborted (seen once in a full run).
-_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
-if _WORKER and CACHE_ENV_VAR not in os.environ:
-    os.environ[CACHE_ENV_VAR] = str(Path(DEFAULT_CACHE_DIR).expanduser() / f"tests-{_WORKER}")
 FRONT_SAMPLE_CSV = DATA / "front_sample.csv"  # 20 gaits of `run_ga.py --pop 100 --seed 0`'s front
 
 
