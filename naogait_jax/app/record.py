@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from naogait_jax.app.settings import PROG, RunSettings, UsageError
+from naogait_jax.app.settings import PROG, RESOLVED, RunSettings, UsageError
 
 CHECKPOINT_FORMAT = 1
 TIMINGS: dict[str, float] = {}
@@ -204,7 +204,7 @@ def _read_checkpoint(path: Path, settings: RunSettings) -> RunRecord:
     now = settings.to_dict()
     for d in (saved, now):  # generations may grow; "resolved" is derived (older runs lack it)
         d.pop("generations", None)
-        d.pop("resolved", None)
+        d.pop(RESOLVED, None)
     if json.dumps(saved, sort_keys=True) != json.dumps(io.to_jsonable(now), sort_keys=True):
         raise UsageError(
             f"the checkpoint {str(path)!r} was made with other settings than its "

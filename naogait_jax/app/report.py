@@ -93,24 +93,21 @@ def write_results(
             out / io.REFINE_HISTORY_FILE, cols, zip(*(ref_hist[c] for c in cols), strict=True)
         )
     extra = {}
-    if settings.robust.n_rollouts:  # the constraint's own numbers (the same robots)
+    r, X = settings.robust, np.asarray(sel.X, float)
+    if r.n_rollouts or r.select:
         from naogait_jax.sim.robustness import robustness as ng_robustness
-
-        r, X = settings.robust, np.asarray(sel.X, float)
+    if r.select:  # after the search: the front on K robots, 10 steady steps
+        if robustness is None:
+            robustness = np.zeros(0) if not len(X) else ng_robustness(
+                GaitParams(*X.T), r.select, settings.seed, config=settings.gait
+            )  # fmt: skip
+            sel = robust_selection(sel, robustness, r.min_robustness)
+        extra["robustness"] = robustness
+    elif r.n_rollouts:  # the constraint's own numbers (the same robots)
         extra["robustness"] = np.zeros(0) if not len(X) else ng_robustness(
             GaitParams(*X.T), r.n_rollouts, settings.seed, config=settings.gait,
             steady_steps=r.steady_steps,
         )  # fmt: skip
-    if settings.robust.select:  # after the search: the front on K robots, 10 steady steps
-        from naogait_jax.sim.robustness import robustness as ng_robustness
-
-        if robustness is None:
-            X = np.asarray(sel.X, float)
-            robustness = np.zeros(0) if not len(X) else ng_robustness(
-                GaitParams(*X.T), settings.robust.select, settings.seed, config=settings.gait
-            )  # fmt: skip
-            sel = robust_selection(sel, robustness, settings.robust.min_robustness)
-        extra["robustness"] = robustness
     io.write_pareto_csv(out / io.PARETO_FILE, sel.X, sel.F, sel.violation, sel.rep, extra)
     with timed("report_s"):  # one compiled program serves both gaits
         rep = io.gait_report(sel.rep_x, settings.gait)

@@ -150,7 +150,7 @@ class RunSettings:
         from naogait_jax.sim import servo
 
         d = dataclasses.asdict(self)
-        d["resolved"] = {
+        d[RESOLVED] = {
             "gait": {"double_support_fraction": self.gait.beta, "swing_profile": self.gait.swing},
             "balance_gains": servo.family_gains(self.gait)._asdict(),
         }

@@ -266,8 +266,7 @@ def _mjx_rollout(
 ) -> tuple[dict, dict]:
     """The MJX (or Warp) rollout of `_native_rollout`'s arguments (plan: the planned joint
     angles and velocities the feedback tracks, each (N, K+1, 12), and the planned sole contacts
-    (N, K+1, 2); disturbance: a
-    `native.Disturbance`, backend "mjx" only)."""
+    (N, K+1, 2); disturbance: a `native.Disturbance`, backend "mjx" only)."""
     x64 = jax.config.jax_enable_x64 and impl == "jax"  # Warp computes in float32 only
     dtype = jnp.float64 if x64 else jnp.float32
     randomized = disturbance is not None

@@ -65,7 +65,8 @@ def _native_rollout(
 
     ctrl (N, K+1, 12) reference at the ticks; steady (N, 2) energy window [s]; balance: the
     feedback's gains (None: open loop); plan: the planned joint angles and velocities (each
-    (N, K+1, 12)) the feedback tracks and the planned sole contacts (N, K+1, 2); disturbance:
+    (N, K+1, 12)) the feedback tracks and the planned sole contacts (N, K+1, 2), 0 or 1;
+    disturbance:
     per-rollout models, pushes and sensor noise (closed loop). Returns (observations
     (N, K, ...) at the end of every tick, accumulators (N, ...)).
     """
@@ -159,7 +160,7 @@ def _closed_loop(pool, m, datas, state0, cmd, nsub: int, gains, lay: _Layout, pl
             err = q_plan - q_meas, qd_plan - s[:, vj]
             ff = cmd[:, k, act] - q_plan  # this tick's fed-forward lag
             off, fb = servo.feedback_step(
-                np, fb, quat, angvel, *err, ff, stance.astype(float), gains, nsub * lay.dt
+                np, fb, quat, angvel, *err, ff, stance, gains, nsub * lay.dt
             )
             u[..., act] += off[:, None]
         if push_force is not None:

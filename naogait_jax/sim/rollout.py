@@ -247,10 +247,11 @@ def simulate(
         balance = servo.BalanceGains(*(balance_gains or servo.family_gains(config)))
     qpos0 = np.stack([initial_state(m, ref.q[i, 0], ref.hip[i, 0]) for i in range(len(ref.q))])
     linear = interpolation == "linear"
+    plan = (ref.q, ref.qd, ref.contact.astype(float))  # what the feedback tracks, and where
     if backend == "native":
         obs, acc = _native_rollout(
             m, qpos0, ref.ctrl, nsub, linear, ref.steady, nthread, record_qpos, balance,
-            (ref.q, ref.qd, ref.contact), disturbance,
+            plan, disturbance,
         )  # fmt: skip
     else:
         impl = "warp" if backend == "warp" else "jax"
@@ -266,7 +267,7 @@ def simulate(
             impl,
             warp_graph_mode,
             balance,
-            (ref.q, ref.qd, ref.contact),
+            plan,
             disturbance,
         )
     obs0 = _initial_obs(m, qpos0, ref.ctrl[:, 0], record_qpos)

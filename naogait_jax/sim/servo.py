@@ -138,8 +138,7 @@ PREVIEW_GAINS = BalanceGains(leg_pitch=3.0, leg_pitch_rate=0.02, lean_pitch=3.0,
 def family_gains(config=None) -> BalanceGains:
     """The balance gains of a `GaitConfig`'s gait family: PREVIEW_GAINS for hip_path "preview",
     else `BalanceGains()` (also for config None)."""
-    preview = config is not None and getattr(config, "hip_path", "seed") == "preview"
-    return PREVIEW_GAINS if preview else BalanceGains()
+    return PREVIEW_GAINS if config is not None and config.hip_path == "preview" else BalanceGains()
 
 
 LEAN_RANGE = 0.1  # [rad] the lean offset stays within +-this (a few degrees is all a walk needs)
