@@ -10,7 +10,7 @@ default GaitConfig, the violation as one constraint G <= 0, the search box
   eta 2; every gene mutated, eta 20; 100 offspring a generation);
 - `ours-seed`: ours with the thesis preset (`--preset seed`: crossover 0.7, mutation 0.01 a gene,
   95 offspring a generation);
-- `ours-pymoo-like`: ours with pymoo's operator settings (`NSGA2Config()`: SBX eta 15, mutation
+- `ours-pymoo-like`: ours with pymoo's operator settings (`ng.PYMOO_CONFIG`: SBX eta 15, mutation
   at 1/d a gene);
 - `pymoo`: pymoo 0.6's NSGA-II with its defaults; `pymoo-seed`: pymoo with the thesis preset;
 - `nsga2+refine` (`--algo nsga2+refine`): ours-default's NSGA-II, then one gradient refinement
@@ -78,7 +78,7 @@ POP = 100
 GA = {
     "ours-default": ng.DEFAULT_PRESET.config,
     "ours-seed": ng.SEED_PRESET.config,
-    "ours-pymoo-like": ng.NSGA2Config(),
+    "ours-pymoo-like": ng.PYMOO_CONFIG,
 }
 OPTIMISERS = (*GA, "pymoo", "pymoo-seed", "nsga2+refine", "hybrid", *ng.ES_ALGORITHMS)
 FIGURE = Path(__file__).resolve().parents[1] / "docs" / "figures" / "gait_optimisers_hv.png"

@@ -32,8 +32,8 @@
     joints       damping = JOINT_STALL_TORQUE / JOINT_MAX_SPEED: the motor's back-EMF, the slope
                  of its torque-speed line; outside the force clip, so a saturated joint tops out
                  at JOINT_MAX_SPEED as the real motor does.
-                 armature = GEAR_RATIO^2 x 4.4e-07 kg m^2 (model.ROTOR_INERTIA: maxon
-                 RE-max 24 rotor, estimate; ratios 201.3 / 130.85 [Aldebaran]).
+                 armature = GEAR_RATIO^2 x 4.4e-07 kg m^2 (robot.JOINT_ARMATURE:
+                 maxon RE-max 24 rotor, estimate; ratios 201.3 / 130.85 [Aldebaran]).
                  HipYawPitch: one motor drives both joints, so each carries half its kp, force,
                  damping and armature (the tied pair sees one motor). RHipYawPitch keeps its own
                  actuator: give it the same ctrl as LHipYawPitch.
@@ -157,7 +157,7 @@
               <geom name="r_tibia_visual" class="visual" type="capsule" size="0.022" fromto="0 0 -0.012 0 0 -0.09090000000000001"/>
               <body name="r_ankle" pos="0 0 -0.1029">
                 <inertial pos="0.00045 -0.00029 0.00685" mass="0.13415" diaginertia="3.22e-05 6.79e-05 5.48e-05"/>
-                <joint name="RAnklePitch" axis="0 1 0" range="-1.18944 0.92258" damping="1.215171209501452" armature="0.0075335579000000005"/>
+                <joint name="RAnklePitch" axis="0 1 0" range="-1.1863 0.922747" damping="1.215171209501452" armature="0.0075335579000000005"/>
                 <geom name="r_ankle_visual" class="visual" type="sphere" size="0.02" material="joint"/>
                 <body name="r_foot" pos="0 0 0">
                   <inertial pos="0.02542 -0.0033 -0.03239" mass="0.16477" diaginertia="8.73e-05 0.000353 0.000413"/>
@@ -191,7 +191,7 @@
     <position name="RHipRoll" joint="RHipRoll" kp="47.88" ctrlrange="-0.79046 0.379435" forcerange="-11.97 11.97"/>
     <position name="RHipPitch" joint="RHipPitch" kp="31.12" ctrlrange="-1.53589 0.48398" forcerange="-7.78 7.78"/>
     <position name="RKneePitch" joint="RKneePitch" kp="31.12" ctrlrange="-0.09233 2.11255" forcerange="-7.78 7.78"/>
-    <position name="RAnklePitch" joint="RAnklePitch" kp="31.12" ctrlrange="-1.18944 0.92258" forcerange="-7.78 7.78"/>
+    <position name="RAnklePitch" joint="RAnklePitch" kp="31.12" ctrlrange="-1.1863 0.922747" forcerange="-7.78 7.78"/>
     <position name="RAnkleRoll" joint="RAnkleRoll" kp="47.88" ctrlrange="-0.76899 0.388676" forcerange="-11.97 11.97"/>
   </actuator>
 

@@ -47,6 +47,7 @@ from naogait_jax.optim.hypervolume import hypervolume_host, hypervolume_jax
 from naogait_jax.optim.nsga2 import (
     DEFAULT_PRESET,
     PRESETS,
+    PYMOO_CONFIG,
     SEED_PRESET,
     NSGA2Config,
     NSGA2Result,
@@ -93,6 +94,7 @@ __all__ = [
     "PREVIEW_BOUNDS",
     "DEFAULT_PRESET",
     "PRESETS",
+    "PYMOO_CONFIG",
     "SEED_PRESET",
     "SEED_CONFIG",
     "SEED_TABLE5",

@@ -177,14 +177,12 @@ def _remove_results(out: Path) -> None:
 
 
 def _check_verify_available() -> None:
-    from naogait_jax.sim.model import model_path
+    from naogait_jax.sim.model import model_xml
 
-    path = model_path()
-    if not path.exists():
-        raise UsageError(
-            f"--verify needs the MuJoCo model {str(path)!r}, which does not exist "
-            "(python scripts/make_model.py writes it)"
-        )
+    try:
+        model_xml()
+    except FileNotFoundError as e:
+        raise UsageError(f"--verify needs the MuJoCo model: {e}") from None
 
 
 def _write_run_info(out: Path, settings: RunSettings, rec: RunRecord, argv, cache) -> None:

@@ -13,8 +13,10 @@ Layout of a results folder (``naogait-run-ga --out DIR``)::
     pareto.csv                    the feasible non-dominated gaits, SI and the seed's units
     refine_history.csv            gradient refinements (nsga2+refine, hybrid)
     best_gait.json                the representative gait: parameters, objectives, diagnostics
-    best_gait_joints.csv      its 12 joint angles [rad] at NAO's 100 Hz control rate
+    best_gait_joints.csv          its 12 joint angles [rad] at NAO's 100 Hz control rate
     best_gait_naoqi.json          the same for ALMotion.angleInterpolation
+    best_gait_commands*.csv/json  the servo commands that walk it (the load fed forward)
+    gaits/                        any other gait, exported by scripts/export_gait.py
     plots/*.png                   figures (naogait_jax.app.plots)
 
 Floats are written in their shortest round-trip form for their dtype, so a CSV is a pure
@@ -53,6 +55,19 @@ TRAJECTORY_FILE = "best_gait_joints.csv"
 NAOQI_FILE = "best_gait_naoqi.json"
 COMMANDS_FILE = "best_gait_commands.csv"
 COMMANDS_NAOQI_FILE = "best_gait_commands_naoqi.json"
+
+
+def export_names(prefix: str = "best_gait") -> dict[str, str]:
+    """The four trajectory files of one gait, named after ``prefix`` ("best_gait": the
+    representative's TRAJECTORY_FILE, NAOQI_FILE, COMMANDS_FILE, COMMANDS_NAOQI_FILE)."""
+    return {
+        "csv": f"{prefix}_joints.csv",
+        "naoqi": f"{prefix}_naoqi.json",
+        "commands_csv": f"{prefix}_commands.csv",
+        "commands_naoqi": f"{prefix}_commands_naoqi.json",
+    }
+
+
 PLOTS_DIR = "plots"
 
 # Column names carry their units; mm columns are the seed's units (its §3.1 and Table 5).
@@ -320,7 +335,7 @@ def _report_impl(x, times, config):
     s = jax.tree.map(lambda a: a[:K], ws)
     plan = gait_plan_from_states(s, config)
     ev = score_plan(params, plan, config)  # evaluate_one's scores, from the same plan
-    traj = {"q": ws.q[K:], "qd": ws.qd[K:], "tau": ws.tau[K:], "hip": ws.hip[K:]}
+    traj = {"q": ws.q[K:], "qd": ws.qd[K:], "qdd": ws.qdd[K:], "tau": ws.tau[K:], "hip": ws.hip[K:]}
     return ev, plan, {**traj, "ankles": ws.ankles[K:]}
 
 
@@ -444,12 +459,7 @@ def best_gait_record(sel, rep: dict[str, Any], seed: dict[str, Any], seed_x) -> 
             "our_model_violation": seed["violation"],
             "our_model_diagnostics": seed["diagnostics"],
         },
-        "trajectory_files": {
-            "csv": TRAJECTORY_FILE,
-            "naoqi": NAOQI_FILE,
-            "commands_csv": COMMANDS_FILE,
-            "commands_naoqi": COMMANDS_NAOQI_FILE,
-        },
+        "trajectory_files": export_names(),
     }
 
 
@@ -461,35 +471,41 @@ def servo_command_trajectory(report: dict[str, Any], kp=None, damping=None) -> n
     from naogait_jax.sim import servo
 
     traj = report["traj"]
-    cmd = servo.commands(traj["q"], traj["qd"], traj["tau"], "feedforward", kp, damping)
+    cmd = servo.commands(
+        traj["q"], traj["qd"], traj["qdd"], traj["tau"], "feedforward", kp, damping
+    )
     return np.clip(cmd, robot.JOINT_LIMITS[:, 0], robot.JOINT_LIMITS[:, 1])
 
 
 def write_gait_exports(
     out: str | os.PathLike, report: dict[str, Any], kp=None, damping=None, config=None,
-    robustness: dict[str, Any] | None = None,
-) -> None:  # fmt: skip
-    """The representative's joint trajectory (100 Hz) as CSV and NAOqi JSON: the planned angles
+    robustness: dict[str, Any] | None = None, prefix: str = "best_gait",
+) -> dict[str, str]:  # fmt: skip
+    """A gait's joint trajectory (100 Hz) as CSV and NAOqi JSON: the planned angles
     (best_gait_joints.csv, best_gait_naoqi.json) and the servo commands that walk them on servos
     of gains kp, damping (best_gait_commands.csv, best_gait_commands_naoqi.json, which names
     the gains it assumes; see `servo_command_trajectory`) and the balance loop's laws with the
     gains of config's gait family (`servo.family_gains`). robustness: what the commands file
     says about the loop, e.g. {"feedforward": share, "feedforward+balance": share, ...} of the
-    gait's randomised rollouts, and whether the gait needs the loop."""
+    gait's randomised rollouts, and whether the gait needs the loop. prefix: the files' names
+    (`export_names`; "best_gait" the representative's). Returns those names."""
     from naogait_jax.sim import servo
 
     out = Path(out)
+    names = export_names(prefix)
     traj = report["traj"]
-    write_trajectory_csv(out / TRAJECTORY_FILE, traj["t"], traj["q"])
-    write_naoqi_json(out / NAOQI_FILE, traj["t"], traj["q"])
+    write_trajectory_csv(out / names["csv"], traj["t"], traj["q"])
+    write_naoqi_json(out / names["naoqi"], traj["t"], traj["q"])
     cmd = servo_command_trajectory(report, kp, damping)
     kp0, b0 = servo.servo_gains()
     kp = kp0 if kp is None else np.asarray(kp, float)
     damping = b0 if damping is None else np.asarray(damping, float)
-    write_trajectory_csv(out / COMMANDS_FILE, traj["t"], cmd)
+    write_trajectory_csv(out / names["commands_csv"], traj["t"], cmd)
     rec = naoqi_angle_interpolation(traj["t"], cmd)
     rec["servo"] = {
-        "controller": "feedforward: q_cmd = q_plan + (tau_plan + damping * qd_plan) / kp",
+        "controller": "feedforward: q_cmd = q_plan + (tau_plan + rotor_inertia * qdd_plan "
+        "+ damping * qd_plan) / kp",
+        "rotor_inertia_kg_m2": dict(zip(JOINTS, map(float, servo.rotor_inertia()), strict=True)),
         "kp_Nm_per_rad": dict(zip(JOINTS, map(float, kp), strict=True)),
         "damping_Nms_per_rad": dict(zip(JOINTS, map(float, damping), strict=True)),
         "note": (
@@ -516,7 +532,8 @@ def write_gait_exports(
     }
     if robustness is not None:
         rec["balance"]["robustness"] = robustness
-    atomic_write_json(out / COMMANDS_NAOQI_FILE, rec, indent=None)
+    atomic_write_json(out / names["commands_naoqi"], rec, indent=None)
+    return names
 
 
 # ----------------------------------------------------------------------------- checkpoints

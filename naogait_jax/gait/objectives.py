@@ -98,21 +98,23 @@ class SampleTerms(NamedTuple):
     maxima: tuple  # 12 joint-limit overshoots [rad], then reach, zmp, speed, torque, ground
 
 
-def _torque_term(tau, qd, tmax, vmax, share: float | None):
+def _torque_term(tau, qd, qdd, tmax, vmax, arm, share: float | None):
     """How far a sample's torques exceed the motors (>= 0). share None: |tau| <= stall torque
-    (the thesis'); else the motor's torque-speed line, |tau + b q̇| <= share x stall with the
-    back-EMF b = stall / top speed, which a servo must overcome on top of the load (the
-    simulated motor's: docs/simulation.md, "The servos")."""
+    (the thesis'); else the motor's torque-speed line, |tau + J q̈ + b q̇| <= share x stall: the
+    load, the geared rotor's inertia J (`robot.JOINT_ARMATURE`) and the back-EMF b = stall / top
+    speed, all of which the motor gives (the simulated motor's: docs/simulation.md, "The
+    servos")."""
     if share is None:
         return jnp.max(jnp.maximum(jnp.abs(tau) / tmax - 1.0, 0.0))
-    return jnp.max(jnp.maximum(jnp.abs(tau / tmax + qd / vmax) - share, 0.0))
+    return jnp.max(jnp.maximum(jnp.abs((tau + arm * qdd) / tmax + qd / vmax) - share, 0.0))
 
 
 def sample_terms(
-    q, qd, tau, zmp, zmp_ref, margin, out_of_reach, ankle_z, steady, config: GaitConfig
+    q, qd, qdd, tau, zmp, zmp_ref, margin, out_of_reach, ankle_z, steady, config: GaitConfig
 ) -> SampleTerms:
-    """`SampleTerms` of one sample: q, qd, tau (12,); zmp, zmp_ref (2,); margin (); out_of_reach
-    (2,); ankle_z (2,) left and right ankle heights [m]; steady () 0/1 weight of the sample."""
+    """`SampleTerms` of one sample: q, qd, qdd, tau (12,); zmp, zmp_ref (2,); margin ();
+    out_of_reach (2,); ankle_z (2,) left and right ankle heights [m]; steady () 0/1 weight of
+    the sample."""
     dtype = q.dtype
     dist = jnp.sqrt(jnp.sum((zmp - zmp_ref) ** 2) + 1e-18)
     power = jnp.sum(jnp.abs(_sagittal(tau * qd)))  # [W]
@@ -121,13 +123,14 @@ def sample_terms(
     over = jnp.maximum(q - lim[:, 1], 0.0) + jnp.maximum(lim[:, 0] - q, 0.0)
     vmax = jnp.asarray(np.tile(robot.JOINT_MAX_SPEED, 2), dtype)
     tmax = jnp.asarray(np.tile(robot.JOINT_STALL_TORQUE, 2), dtype)
+    arm = jnp.asarray(np.tile(robot.JOINT_ARMATURE, 2), dtype)
     sole_low = jnp.minimum(ankle_z[0], ankle_z[1]) - robot.FOOT_HEIGHT
     maxima = (
         *(over[j] for j in range(12)),
         jnp.sum(out_of_reach) / _LENGTH_SCALE,
         jnp.maximum(config.zmp_margin - margin, 0.0) / _LENGTH_SCALE,
         jnp.max(jnp.maximum(jnp.abs(qd) / vmax - 1.0, 0.0)),
-        _torque_term(tau, qd, tmax, vmax, config.motor_torque_share),
+        _torque_term(tau, qd, qdd, tmax, vmax, arm, config.motor_torque_share),
         jnp.maximum(-sole_low, 0.0) / _LENGTH_SCALE,
     )
     return SampleTerms((steady * dist, steady * power, steady * torque_sum), maxima)
@@ -188,6 +191,7 @@ def score_plan(params: GaitParams, plan: GaitPlan, config: GaitConfig) -> Evalua
     per_sample = jax.vmap(lambda *a: sample_terms(*a, config))(
         plan.q,
         plan.qd,
+        plan.qdd,
         plan.tau,
         plan.zmp,
         plan.zmp_ref,
@@ -214,7 +218,7 @@ def evaluate_one_by_samples(params: GaitParams, config: GaitConfig = DEFAULT_CON
         s = walk_state_on(tl, sample_time(tl, k, config), config)
         steady = is_steady(k, config).astype(dtype)
         st = sample_terms(
-            s.q, s.qd, s.tau, s.zmp, s.zmp_ref, s.margin, s.out_of_reach, s.ankles[:, 2],
+            s.q, s.qd, s.qdd, s.tau, s.zmp, s.zmp_ref, s.margin, s.out_of_reach, s.ankles[:, 2],
             steady, config,
         )  # fmt: skip
         return SampleTerms(

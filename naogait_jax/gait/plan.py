@@ -152,15 +152,17 @@ def walk_state_on(tl: Timeline, t: Array, config: GaitConfig = DEFAULT_CONFIG) -
 class GaitPlan(NamedTuple):
     """A whole walk of one gait sampled on its grid; K = config.n_samples.
 
-    t (K,) [s]; q, qd (K, 12) [rad, rad/s] in JOINTS order; left_ankle, right_ankle, hip (K, 3)
-    world [m]; zmp, zmp_ref (K, 2) [m]; load_left (K,); contact (K, 2) bool; margin (K,) [m];
-    tau (K, 12) [N m]; out_of_reach (K, 2) [m]; com, com_acc (K, 13, 3); steady (K,) bool mask
-    of the steady steps; left_sole, right_sole (K, 2) sole centres (support polygon) [m].
+    t (K,) [s]; q, qd, qdd (K, 12) [rad, rad/s, rad/s^2] in JOINTS order; left_ankle,
+    right_ankle, hip (K, 3) world [m]; zmp, zmp_ref (K, 2) [m]; load_left (K,); contact (K, 2)
+    bool; margin (K,) [m]; tau (K, 12) [N m]; out_of_reach (K, 2) [m]; com, com_acc (K, 13, 3);
+    steady (K,) bool mask of the steady steps; left_sole, right_sole (K, 2) sole centres
+    (support polygon) [m].
     """
 
     t: Array
     q: Array
     qd: Array
+    qdd: Array
     left_ankle: Array
     right_ankle: Array
     hip: Array
@@ -189,6 +191,7 @@ def gait_plan_from_states(s: WalkState, config: GaitConfig) -> GaitPlan:
         t=s.t,
         q=s.q,
         qd=s.qd,
+        qdd=s.qdd,
         left_ankle=s.ankles[:, 0],
         right_ankle=s.ankles[:, 1],
         hip=s.hip,

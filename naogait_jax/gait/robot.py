@@ -110,23 +110,42 @@ JOINT_LIMITS_URDF_V5_LEFT = np.array(
         [-0.39776, 0.76899],  # AnkleRoll
     ]
 )
-JOINT_LIMITS_LEFT = np.stack(
-    [
-        np.maximum(JOINT_LIMITS_SEED_LEFT[:, 0], JOINT_LIMITS_URDF_V5_LEFT[:, 0]),
-        np.minimum(JOINT_LIMITS_SEED_LEFT[:, 1], JOINT_LIMITS_URDF_V5_LEFT[:, 1]),
-    ],
-    axis=1,
-)
-# Right leg: the roll joints mirrored (negated and swapped); yaw-pitch and pitch joints as left.
-JOINT_LIMITS_RIGHT = JOINT_LIMITS_LEFT.copy()
-for _i in (1, 5):
-    JOINT_LIMITS_RIGHT[_i] = -JOINT_LIMITS_LEFT[_i, ::-1]
+
+
+def _mirrored(left: np.ndarray) -> np.ndarray:
+    """A right leg's ranges from a left leg's: the roll joints negated and swapped."""
+    right = left.copy()
+    right[[1, 5]] = -left[[1, 5], ::-1]
+    return right
+
+
+def _intersection(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.stack([np.maximum(a[:, 0], b[:, 0]), np.minimum(a[:, 1], b[:, 1])], axis=1)
+
+
+# The V5 URDF's right leg is not the left's mirror at the ankle pitch: RAnklePitch has its own
+# range, narrower below and wider above. Each side is the intersection of its own tables.
+JOINT_LIMITS_URDF_V5_RIGHT = _mirrored(JOINT_LIMITS_URDF_V5_LEFT)
+JOINT_LIMITS_URDF_V5_RIGHT[4] = [-1.186300, 0.932006]  # RAnklePitch
+JOINT_LIMITS_LEFT = _intersection(JOINT_LIMITS_SEED_LEFT, JOINT_LIMITS_URDF_V5_LEFT)
+JOINT_LIMITS_RIGHT = _intersection(_mirrored(JOINT_LIMITS_SEED_LEFT), JOINT_LIMITS_URDF_V5_RIGHT)
 
 # --- actuators [URDF V4; Aldebaran motor pages] ---------------------------------------------------
 JOINT_MAX_SPEED = np.array([4.16174, 4.16174, 6.40239, 6.40239, 6.40239, 4.16174])  # rad/s
 JOINT_MAX_TORQUE = np.array([3.348, 3.348, 3.023, 3.023, 3.023, 3.348])  # N m (URDF effort)
 JOINT_STALL_TORQUE = np.array([11.97, 11.97, 7.78, 7.78, 7.78, 11.97])  # N m after the gears
 CONTROL_RATE_HZ = 100.0  # NAO's joint position control cycle (10 ms)
+GEAR_RATIO = np.array([201.3, 201.3, 130.85, 130.85, 130.85, 201.3])
+"""Reduction of each leg joint's gearbox [nao-data.md, Aldebaran motor pages: RE-max 24 motor,
+type A 201.3 (HipYawPitch, HipRoll, AnkleRoll), type B 130.85 (the pitch joints)]. Consistent
+with JOINT_STALL_TORQUE = 59.5 mN m x ratio."""
+ROTOR_INERTIA = 4.4e-7
+"""Rotor inertia of the maxon RE-max 24 [kg m^2] (about 4.4 g cm^2, maxon catalogue; an estimate:
+the gear stages add a little more)."""
+JOINT_ARMATURE = GEAR_RATIO**2 * ROTOR_INERTIA
+"""(6,) the rotor's inertia reflected through the gears [kg m^2] (0.018 at the roll joints, 0.0075
+at the pitch joints): the motor accelerates it on top of the links, so a motor gives tau +
+JOINT_ARMATURE q̈. It dominates the small links: in a fast swing it is a fifth of stall."""
 
 # --- masses [seed T1], centres of mass and inertias [URDF V4] ----------------------------------
 # Links of one leg in chain order; link i is moved by joint i. Table 1 lumps "thigh" = Hip + Thigh;
@@ -250,7 +269,8 @@ def joint_offsets(side: str) -> np.ndarray:
 
 
 def joint_limits(side: str) -> np.ndarray:
-    """(6, 2) lower/upper joint limits of one leg [rad], seed Table 2 (right roll mirrored)."""
+    """(6, 2) lower/upper joint limits of one leg [rad]: the seed's Table 2 and the V5 URDF's
+    ranges of that side intersected (JOINT_LIMITS_LEFT, JOINT_LIMITS_RIGHT)."""
     return JOINT_LIMITS_LEFT if side_sign(side) > 0 else JOINT_LIMITS_RIGHT
 
 

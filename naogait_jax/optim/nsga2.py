@@ -71,6 +71,7 @@ from naogait_jax.optim.hypervolume import (
 from naogait_jax.optim.types import (
     DEFAULT_PRESET,
     PRESETS,
+    PYMOO_CONFIG,
     SEED_PRESET,
     BatchFn,
     NSGA2Config,
@@ -572,6 +573,7 @@ def nsga2(
 __all__ = [
     "DEFAULT_PRESET",
     "PRESETS",
+    "PYMOO_CONFIG",
     "SEED_PRESET",
     "BatchFn",
     "Chunk",

@@ -20,6 +20,10 @@ BatchFn = Callable[[jax.Array], tuple[jax.Array, jax.Array]]
 class NSGA2Config:
     """Static NSGA-II settings (hashable: part of the jit cache key).
 
+    The defaults are the main job's (`DEFAULT_PRESET.config`: every gene mutated, a wide SBX,
+    eta 2), which beat pymoo's operators on the gait problem; `PYMOO_CONFIG` holds pymoo's
+    (SBX eta 15, mutation 1/d) and `SEED_PRESET.config` the thesis'.
+
     Attributes:
       crossover_prob: probability that a parent pair undergoes SBX.
       eta_crossover: SBX distribution index.
@@ -35,10 +39,10 @@ class NSGA2Config:
     """
 
     crossover_prob: float = 0.9
-    eta_crossover: float = 15.0
+    eta_crossover: float = 2.0
     crossover_prob_var: float = 0.5
     crossover_prob_bin: float = 0.5
-    mutation_prob: float | None = None
+    mutation_prob: float | None = 1.0
     eta_mutation: float = 20.0
     generation_gap: float = 1.0
     hv_backend: str = "auto"
@@ -61,18 +65,21 @@ class Preset(NamedTuple):
 #: The thesis' settings: pop 100, 100 generations, crossover prob 0.7, mutation prob 0.01 per
 #: gene, generation gap 0.95 (95 children per generation, (100 + 95) -> 100 survival).
 SEED_PRESET = Preset(
-    NSGA2Config(crossover_prob=0.7, mutation_prob=0.01, generation_gap=0.95),
+    NSGA2Config(crossover_prob=0.7, eta_crossover=15.0, mutation_prob=0.01, generation_gap=0.95),
     pop_size=100,
     generations=100,
 )
 
-#: The main job's default: pymoo's operators (SBX p 0.9 with 0.5 a gene, 100 children) with every
-#: gene mutated (polynomial, eta 20) and a wide SBX (eta 2). Chosen on the gait problem at equal
-#: evaluations against pymoo's defaults (``benchmarks/bench_gait_optimisers.py``; the figures are
-#: in docs/results.md): the thesis' 0.01 a gene leaves most children copies of their parents.
-DEFAULT_PRESET = Preset(
-    NSGA2Config(eta_crossover=2.0, mutation_prob=1.0), pop_size=100, generations=100
-)
+#: The main job's default, `NSGA2Config()`: pymoo's operators (SBX p 0.9 with 0.5 a gene, 100
+#: children) with every gene mutated (polynomial, eta 20) and a wide SBX (eta 2). Chosen on the
+#: gait problem at equal evaluations against pymoo's defaults
+#: (``benchmarks/bench_gait_optimisers.py``; the figures are in docs/results.md): the thesis'
+#: 0.01 a gene leaves most children copies of their parents.
+DEFAULT_PRESET = Preset(NSGA2Config(), pop_size=100, generations=100)
+
+#: pymoo's NSGA-II operators (its defaults: SBX eta 15, polynomial mutation 1/d a gene), for
+#: comparisons with pymoo at equal settings.
+PYMOO_CONFIG = NSGA2Config(eta_crossover=15.0, mutation_prob=None)
 
 #: ``--preset`` names of the command line.
 PRESETS: dict[str, Preset] = {"default": DEFAULT_PRESET, "seed": SEED_PRESET}

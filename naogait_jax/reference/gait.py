@@ -84,6 +84,7 @@ _D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0  # second derivative, tim
 SAGITTAL = robot.SAGITTAL
 MAX_SPEED = np.tile(robot.JOINT_MAX_SPEED, 2)  # (12,) rad/s
 MAX_TORQUE = np.tile(robot.JOINT_STALL_TORQUE, 2)  # (12,) N m, the motors' peak
+ROTOR = np.tile(robot.JOINT_ARMATURE, 2)  # (12,) kg m^2, the geared rotors' inertia
 VIOLATION_TERMS = ("bounds", "joint_limits", "reach", "zmp", "speed", "torque", "ground",
                    "clearance", "walk_speed")  # fmt: skip
 SPEED_SCALE = 0.01  # [m/s] the doc's speed scale of the walk_speed term
@@ -209,6 +210,7 @@ def _plan_on(hip: tuple[np.ndarray, ...], p: np.ndarray, tl, cfg) -> dict[str, n
     com = torso0[:, None, :] + fr["com"][2]
     com_acc = hip[2][:, None, :] + _stencil(fr["com"], _D2, h * h)
     qd = _stencil(q, _D1, h)
+    qdd = _stencil(q, _D2, h * h)
     rot = fr["rot"][2]
     rot_t = np.swapaxes(rot, -1, -2)
     # Rdot = [w] R and Rddot = ([alpha] + [w]^2) R; [w]^2 is symmetric, so the skew parts of
@@ -249,6 +251,7 @@ def _plan_on(hip: tuple[np.ndarray, ...], p: np.ndarray, tl, cfg) -> dict[str, n
         "right_ankle": feet[1][0],
         "q": q[2],
         "qd": qd,
+        "qdd": qdd,
         "out_of_reach": np.stack([oor_l[2], oor_r[2]], -1),
         "com": com,
         "com_acc": com_acc,
@@ -298,7 +301,7 @@ def violation_terms(p: np.ndarray, plan: dict[str, np.ndarray], cfg: Any) -> dic
         "reach": plan["out_of_reach"].sum(-1).max() / VIOLATION_SCALE,
         "zmp": np.maximum(float(cfg.zmp_margin) - plan["margin"], 0.0).max() / VIOLATION_SCALE,
         "speed": np.maximum(np.abs(plan["qd"]) / MAX_SPEED - 1.0, 0.0).max(),
-        "torque": torque_excess(plan["tau"], plan["qd"], cfg.motor_torque_share),
+        "torque": torque_excess(plan["tau"], plan["qd"], plan["qdd"], cfg.motor_torque_share),
         "ground": np.maximum(-swing_low, 0.0).max() / VIOLATION_SCALE,
         "clearance": max(
             float(getattr(cfg, "min_clearance", 0.0)) - mid_swing_clearance(p, cfg), 0.0
@@ -310,14 +313,14 @@ def violation_terms(p: np.ndarray, plan: dict[str, np.ndarray], cfg: Any) -> dic
     return {k: float(v) for k, v in terms.items()}
 
 
-def torque_excess(tau: np.ndarray, qd: np.ndarray, share: float | None) -> float:
+def torque_excess(tau: np.ndarray, qd: np.ndarray, qdd: np.ndarray, share: float | None) -> float:
     """The torque constraint's term: max over samples and joints of |tau| / stall - 1 (share
-    None), or of |tau + (stall / top speed) qd| / stall - share (the motor with its back-EMF);
-    tau, qd (K, 12); 0 when within."""
+    None), or of |tau + rotor qdd + (stall / top speed) qd| / stall - share (the motor with its
+    rotor's inertia and back-EMF); tau, qd, qdd (K, 12); 0 when within."""
     if share is None:
         load = np.abs(tau) / MAX_TORQUE - 1.0
     else:
-        load = np.abs(tau + MAX_TORQUE / MAX_SPEED * qd) / MAX_TORQUE - float(share)
+        load = np.abs(tau + ROTOR * qdd + MAX_TORQUE / MAX_SPEED * qd) / MAX_TORQUE - float(share)
     return float(np.maximum(load, 0.0).max())
 
 

@@ -40,7 +40,7 @@ def _plan_fn(config: GaitConfig):
 
     def one(p: GaitParams, times: jnp.ndarray):
         s = plan_at(p, times, config)
-        return s.q, s.qd, s.tau, s.hip, s.ankles, s.zmp, s.contact, s.out_of_reach
+        return s.q, s.qd, s.qdd, s.tau, s.hip, s.ankles, s.zmp, s.contact, s.out_of_reach
 
     return xla_options.jit(jax.vmap(one, in_axes=(0, None)))
 
@@ -103,7 +103,7 @@ def _reference(
     # One common grid: the longest walk plus settle_time; shorter walks hold their final pose.
     n_ticks = int(math.ceil((float(np.max(t_end)) + settle_time) * rate - 1e-9))
     t = np.arange(n_ticks + 1) / rate
-    q, qd, tau, hip, ankles, zmp, contact, miss = (
+    q, qd, qdd, tau, hip, ankles, zmp, contact, miss = (
         np.asarray(a, float) for a in _plan_fn(config)(p, jnp.asarray(t, p.T.dtype))
     )
     contact = contact.astype(bool)
@@ -119,7 +119,7 @@ def _reference(
     # commands assume), whatever kp_scale makes of the simulated servos.
     finite_plan = lambda a: np.where(np.isfinite(a), a, 0.0)
     qd = finite_plan(qd)
-    ctrl = servo.commands(q, qd, finite_plan(tau), controller)
+    ctrl = servo.commands(q, qd, finite_plan(qdd), finite_plan(tau), controller)
     ctrl = np.clip(ctrl, lo, hi)
     T = np.maximum(np.asarray(p.T, float), 0.05)
     return _Reference(

@@ -115,7 +115,7 @@ def sim_model(
     scales every position gain (for controller studies), and `model_error` perturbs the robot
     further (`ModelError`). Cached: equal arguments give the same object.
     """
-    spec = mujoco.MjSpec.from_file(str(path or nm.model_path()))
+    spec = mujoco.MjSpec.from_string(nm.model_xml(path))
     for j in robot.JOINTS:
         s = spec.add_sensor()
         s.name, s.type = f"tau_{j}", mujoco.mjtSensor.mjSENS_ACTUATORFRC

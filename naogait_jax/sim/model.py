@@ -35,28 +35,37 @@ MODEL_ENV_VAR = "NAOGAIT_MODEL"
 """Environment variable that, when set, overrides the model file path."""
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[2] / "models" / "nao_lower.xml"
-"""The repository's committed model, found relative to this package."""
+"""The repository's committed model, found relative to this package (a source checkout)."""
 
 
 def model_path() -> Path:
-    """The model file to load: `$NAOGAIT_MODEL` if set, else the repo's models/nao_lower.xml."""
+    """The model file to load: `$NAOGAIT_MODEL` if set, else the repo's models/nao_lower.xml
+    (which an installed wheel does not have: `model_xml` then builds the model)."""
     override = os.environ.get(MODEL_ENV_VAR)
     return Path(override) if override else DEFAULT_MODEL_PATH
 
 
-MODEL_PATH = model_path()
-"""Model path resolved at import time (call `model_path()` to re-read the environment)."""
+def model_xml(path: str | os.PathLike[str] | None = None) -> str:
+    """The model's MJCF text: the file `path` (default `model_path()`), or, with neither a path
+    nor `$NAOGAIT_MODEL` and no source tree's models/nao_lower.xml (an installed wheel),
+    `mjcf_text()`, which builds the text that file holds (`make_model.py --check` keeps the
+    two equal) from `naogait_jax.gait.robot`.
+
+    Raises:
+      FileNotFoundError: with the path, if a given or `$NAOGAIT_MODEL` file does not exist.
+    """
+    p = Path(path) if path is not None else model_path()
+    if path is None and p == DEFAULT_MODEL_PATH and not p.is_file():
+        return mjcf_text()
+    if not p.is_file():
+        raise FileNotFoundError(
+            f"NAO model file not found: {p} (generate it with `python scripts/make_model.py`, "
+            f"or point ${MODEL_ENV_VAR} at an existing file)"
+        )
+    return p.read_text()
+
 
 # --- actuator and simulation constants (not robot geometry, so they live here) -------------------
-GEAR_RATIO = np.array([201.3, 201.3, 130.85, 130.85, 130.85, 201.3])
-"""Reduction of each leg joint's gearbox, LEG_JOINTS order [nao-data.md, Aldebaran motor pages:
-RE-max 24 motor, type A 201.3 (HipYawPitch, HipRoll, AnkleRoll), type B 130.85 (the pitch joints)].
-Consistent with robot.JOINT_STALL_TORQUE = 59.5 mN m x ratio."""
-
-ROTOR_INERTIA = 4.4e-7
-"""Rotor inertia of the maxon RE-max 24 [kg m^2] (about 4.4 g cm^2, maxon catalogue; an estimate:
-the gear stages add a little more). Reflected through the gears it dominates the small links."""
-
 SOLE_SOLREF = (0.005, 1.0)
 """MuJoCo solref of the sole-floor contact: a 5 ms time constant, critically damped (MuJoCo's
 default is 20 ms). The soft default lets a walking sole sink and rock on its edges; with the
@@ -90,8 +99,8 @@ _JOINT_PREFIX = {"left": "L", "right": "R"}
 
 
 def joint_armature() -> np.ndarray:
-    """(6,) reflected rotor inertia of one leg's joints [kg m^2]: GEAR_RATIO^2 * ROTOR_INERTIA."""
-    return GEAR_RATIO**2 * ROTOR_INERTIA
+    """(6,) reflected rotor inertia of one leg's joints [kg m^2]: `robot.JOINT_ARMATURE`."""
+    return robot.JOINT_ARMATURE.copy()
 
 
 def joint_damping() -> np.ndarray:
@@ -184,8 +193,8 @@ def _header() -> str:
     joints       damping = JOINT_STALL_TORQUE / JOINT_MAX_SPEED: the motor's back-EMF, the slope
                  of its torque-speed line; outside the force clip, so a saturated joint tops out
                  at JOINT_MAX_SPEED as the real motor does.
-                 armature = GEAR_RATIO^2 x {ROTOR_INERTIA:g} kg m^2 (model.ROTOR_INERTIA: maxon
-                 RE-max 24 rotor, estimate; ratios 201.3 / 130.85 [Aldebaran]).
+                 armature = GEAR_RATIO^2 x {robot.ROTOR_INERTIA:g} kg m^2 (robot.JOINT_ARMATURE:
+                 maxon RE-max 24 rotor, estimate; ratios 201.3 / 130.85 [Aldebaran]).
                  HipYawPitch: one motor drives both joints, so each carries half its kp, force,
                  damping and armature (the tied pair sees one motor). RHipYawPitch keeps its own
                  actuator: give it the same ctrl as LHipYawPitch.
@@ -358,18 +367,13 @@ def load_model(path: str | os.PathLike[str] | None = None) -> mujoco.MjModel:
     """Load the NAO lower-body model.
 
     Args:
-      path: model file; default `model_path()` (`$NAOGAIT_MODEL` or models/nao_lower.xml).
+      path: model file; default `model_path()` (`$NAOGAIT_MODEL` or models/nao_lower.xml, or
+        on an installed wheel the same model built in memory: `model_xml`).
 
     Raises:
       FileNotFoundError: with the path, if the file does not exist.
     """
-    p = Path(path) if path is not None else model_path()
-    if not p.is_file():
-        raise FileNotFoundError(
-            f"NAO model file not found: {p} (generate it with `python scripts/make_model.py`, "
-            f"or point ${MODEL_ENV_VAR} at an existing file)"
-        )
-    return mujoco.MjModel.from_xml_path(str(p))
+    return mujoco.MjModel.from_xml_string(model_xml(path))
 
 
 # --- name lookups --------------------------------------------------------------------------------

@@ -7,10 +7,12 @@ more than a few millimetres of planned foot lift, and the gait skates instead of
 feed-forward command asks for the lag the load needs, so that at the planned motion the servo
 gives the planned torque:
 
-    q_cmd = q_plan + (tau_plan + b qdot_plan) / kp,
+    q_cmd = q_plan + (tau_plan + J qddot_plan + b qdot_plan) / kp,
 
 tau_plan being the planner's rigid-body inverse dynamics (`plan.walk_state`, the torques the
-objectives score) and qdot_plan the planned joint velocity. The HipYawPitch pair is one motor
+objectives score), J the geared rotor's inertia (`robot.JOINT_ARMATURE`: the links' dynamics
+leave it out, and in a fast swing it is a fifth of stall) and qdot_plan, qddot_plan the planned
+joint velocity and acceleration. The HipYawPitch pair is one motor
 (the model ties the two joints and gives each half the motor's kp and damping), so both get one
 command that delivers the pair's summed torque. docs/simulation.md derives and measures it.
 """
@@ -40,19 +42,27 @@ def servo_gains() -> tuple[np.ndarray, np.ndarray]:
     return kp, b
 
 
+def rotor_inertia() -> np.ndarray:
+    """(12,) [kg m^2] the geared rotors' inertia each joint carries, `robot.JOINTS` order (each
+    HipYawPitch joint half its motor's, as in models/nao_lower.xml)."""
+    return np.tile(model.joint_armature() * model.motor_share("left"), 2)
+
+
 def commands(
     q: np.ndarray,
     qd: np.ndarray,
+    qdd: np.ndarray,
     tau: np.ndarray,
     controller: str = "feedforward",
     kp: np.ndarray | None = None,
     damping: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Servo commands (..., 12) [rad] for planned angles q, velocities qd [rad/s] and torques tau
-    [N m] (each (..., 12), `robot.JOINTS` order).
+    """Servo commands (..., 12) [rad] for planned angles q, velocities qd [rad/s], accelerations
+    qdd [rad/s^2] and torques tau [N m] (each (..., 12), `robot.JOINTS` order).
 
-    controller: "feedforward" or "feedforward+balance" (q + (tau + b qd) / kp, the HipYawPitch
-    pair sharing one command; the balance feedback is added at run time) or "position" (q).
+    controller: "feedforward" or "feedforward+balance" (q + (tau + J qdd + b qd) / kp, the
+    HipYawPitch pair sharing one command; the balance feedback is added at run time) or
+    "position" (q).
     kp, damping: (12,) the gains the servos are assumed to have (default `servo_gains()`: the
     model's; a real NAO's differ, so the export takes them from the config). Not clipped to
     the joint ranges: the caller knows its limits.
@@ -67,7 +77,9 @@ def commands(
     b = b0 if damping is None else np.broadcast_to(np.asarray(damping, float), (12,))
     if not (np.all(np.isfinite(kp)) and np.all(kp > 0) and np.all(b >= 0)):
         raise ValueError("servo gains kp must be positive and damping non-negative")
-    need = np.asarray(tau, float) + b * np.asarray(qd, float)  # (..., 12) torque the servo gives
+    # (..., 12) the torque the servo gives: the links' load, the rotor's and the back-EMF's
+    need = np.asarray(tau, float) + rotor_inertia() * np.asarray(qdd, float)
+    need = need + b * np.asarray(qd, float)
     cmd = q + need / kp
     i, j = HIP_YAW_PITCH
     # One motor drives both: its command makes the pair's summed torque at the planned angles

@@ -11,7 +11,7 @@ import pytest
 from naogait_jax.gait import dynamics, kinematics, plan, zmp
 from naogait_jax.gait.params import GaitConfig, GaitParams
 from naogait_jax.gait.trajectory import hip_position, sample_times, timeline
-from naogait_jax.sim import model
+from naogait_jax.sim import model, servo
 
 TORQUE_TOL = 1e-8  # [N m], float64 against mj_inverse
 SMALL = GaitConfig(n_steps=3, samples_per_step=16, start_samples=16, stop_samples=16)
@@ -62,6 +62,7 @@ def test_torques_match_mj_inverse(sample):
     """
     with jax.enable_x64(True):
         m = model.load_model()
+        armature = m.dof_armature.copy()
         # The planner's rigid-body model: no armature, damping, contacts or HipYawPitch tie.
         m.dof_armature[:] = 0.0
         m.dof_damping[:] = 0.0
@@ -95,6 +96,15 @@ def test_torques_match_mj_inverse(sample):
             tau_mj = d.qfrc_inverse[jd] - J[:, jd].T @ f
             tau = np.asarray(dynamics.joint_torques(bm, jnp.asarray(share)))
             np.testing.assert_allclose(tau, tau_mj, atol=TORQUE_TOL)
+        # What the servos feed forward on top (servo.commands): the geared rotors' inertia, the
+        # model file's armature, which the same motion needs in MuJoCo's inverse dynamics.
+        m.dof_armature[:] = armature
+        rigid = d.qfrc_inverse.copy()
+        mujoco.mj_inverse(m, d)
+        rotor = servo.rotor_inertia() * np.asarray(s.qdd)
+        assert np.abs(rotor).max() > 1e-3  # [N m]: far above the tolerance at every sample
+        np.testing.assert_allclose(d.qfrc_inverse[jd] - rigid[jd], rotor, atol=TORQUE_TOL)
+        np.testing.assert_allclose(d.qfrc_inverse[:6], rigid[:6], atol=TORQUE_TOL)
         # The plan's torque blends the two bases by its load share.
         lam = float(s.load_left)
         blend = lam * np.asarray(dynamics.joint_torques(bm, 1.0)) + (1 - lam) * np.asarray(

@@ -280,10 +280,11 @@ FASTEST = [0.274, 0.0777, 0.0153, 0.140, 0.1164, 0.0160]
 
 
 @pytest.mark.slow  # compiles the whole preview plan (10-60 s on one core)
-def test_motor_torque_share_counts_the_back_emf():
-    """With motor_torque_share the torque constraint bounds |tau + b qd| (b = stall / top speed)
-    by a share of stall: the front's fastest gait, within |tau| <= stall, exceeds the motor at
-    share 1 (by 3.6%) and the 0.25 m/s gait fits it; JAX against the NumPy reference."""
+def test_motor_torque_share_counts_the_back_emf_and_the_rotor(monkeypatch):
+    """With motor_torque_share the torque constraint bounds |tau + J qdd + b qd| (J the geared
+    rotor's inertia, b = stall / top speed) by a share of stall: the front's fastest gait and
+    the 0.25 m/s gait, within |tau| <= stall, exceed the motor at share 1 (by 10.5% and 4.1%);
+    JAX against the NumPy reference. Without the rotor the 0.25 m/s gait would fit."""
     from naogait_jax.reference import gait as ref
 
     X = np.array([FASTEST, np.asarray(QUARTER)], np.float32)
@@ -293,7 +294,9 @@ def test_motor_torque_share_counts_the_back_emf():
     got = np.asarray(ev.diagnostics["torque"])
     want = [ref.evaluate_details(x.astype(float), cfg)["torque"] for x in X]
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
-    assert got[0] > 0.03 and got[1] == 0.0
+    assert got[0] > 0.08 and got[1] > 0.03
+    monkeypatch.setattr(ref, "ROTOR", 0.0 * ref.ROTOR)  # the rotor's share of it
+    assert ref.evaluate_details(X[1].astype(float), cfg)["torque"] == 0.0
     # at 0.8 of stall the 0.25 m/s gait's knee (0.95 of stall with its back-EMF) is over too
     assert (
         ref.evaluate_details(X[1].astype(float), SMALL.replace(motor_torque_share=0.8))["torque"]

@@ -17,6 +17,8 @@ from hypothesis import strategies as st
 from naogait_jax.optim import nsga2_ops as ops
 from naogait_jax.optim.hypervolume import hypervolume_host
 from naogait_jax.optim.nsga2 import (
+    DEFAULT_PRESET,
+    PYMOO_CONFIG,
     SEED_PRESET,
     NSGA2Config,
     NSGA2Result,
@@ -411,6 +413,19 @@ def test_default_ref_point_from_initial_population() -> None:
     assert r.history["hypervolume"][-1] > 0
 
 
+def test_one_default_for_the_library_and_the_command_line() -> None:
+    """`ng.nsga2(fn)` and `ng.hybrid(fn)` run the operators `run_ga.py` runs (the default
+    preset), not pymoo's, which stay one name away."""
+    import inspect
+
+    from naogait_jax.app.settings import RunSettings
+
+    assert inspect.signature(nsga2).parameters["config"].default == DEFAULT_PRESET.config
+    assert NSGA2Config() == DEFAULT_PRESET.config == RunSettings().nsga2
+    assert (PYMOO_CONFIG.eta_crossover, PYMOO_CONFIG.mutation_prob) == (15.0, None)
+    assert (NSGA2Config().eta_crossover, NSGA2Config().mutation_prob) == (2.0, 1.0)
+
+
 def test_seed_preset_generation_gap() -> None:
     assert SEED_PRESET.pop_size == 100 and SEED_PRESET.generations == 100
     c = SEED_PRESET.config
@@ -575,6 +590,7 @@ def test_hypervolume_matches_pymoo(name: str) -> None:
             pop_size=PYMOO_POP,
             generations=PYMOO_GENS,
             key=jax.random.key(seed),
+            config=PYMOO_CONFIG,  # pymoo's operators: the same algorithm, not our tuning
             ref_point=p.ref_point,
         )
         ours.append(hypervolume_host(np.asarray(r.F), p.ref_point, np.asarray(r.violation)))

@@ -120,3 +120,17 @@ def test_mjx_lean_and_stiff_tracking_agree_with_native(fast_robust, verdicts_agr
     _, b = robustness(params, backend="mjx", **kw)
     verdicts_agree(a, b)
     np.testing.assert_allclose(b.joint_rmse, a.joint_rmse, rtol=0.05)
+
+
+@pytest.mark.slow
+def test_the_rotors_inertia_fed_forward_takes_up_the_swings_lag(fast_robust, monkeypatch):
+    """The committed fast gait's swing accelerates the geared rotors by a fifth of stall torque:
+    fed forward (`servo.commands`' J q̈), the joints follow their plan much closer than with the
+    links' load alone, open loop and with the balance loop."""
+    params, config = fast_robust
+    kw = dict(steady_steps=2, backend="native")
+    ctrls = ("feedforward", "feedforward+balance")
+    fed = [sim.simulate(params, config, controller=c, **kw).joint_rmse[0] for c in ctrls]
+    monkeypatch.setattr(servo, "rotor_inertia", lambda: np.zeros(12))
+    links = [sim.simulate(params, config, controller=c, **kw).joint_rmse[0] for c in ctrls]
+    assert all(a < 0.75 * b for a, b in zip(fed, links, strict=True)), (fed, links)

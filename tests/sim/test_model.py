@@ -152,22 +152,33 @@ def test_all_joints_present_in_nao_order(model: mujoco.MjModel) -> None:
 
 def test_joint_ranges_within_seed_and_urdf(model: mujoco.MjModel) -> None:
     """Every range the model, the planner and the exports use lies inside both the seed's
-    Table 2 and the NAO V5 URDF, and is the widest such range (their intersection)."""
-    lim = model.jnt_range[[nm.joint_id(model, j) for j in robot.JOINTS[:6]]]
-    for table in (robot.JOINT_LIMITS_SEED_LEFT, robot.JOINT_LIMITS_URDF_V5_LEFT):
-        assert np.all(lim[:, 0] >= table[:, 0]) and np.all(lim[:, 1] <= table[:, 1])
-    both = (robot.JOINT_LIMITS_SEED_LEFT, robot.JOINT_LIMITS_URDF_V5_LEFT)
-    assert np.all(np.isclose(lim[:, 0], both[0][:, 0]) | np.isclose(lim[:, 0], both[1][:, 0]))
-    assert np.all(np.isclose(lim[:, 1], both[0][:, 1]) | np.isclose(lim[:, 1], both[1][:, 1]))
-    assert lim[2, 0] == pytest.approx(-1.53589)  # HipPitch: the V5 stops where Table 2 does not
+    Table 2 and the NAO V5 URDF, each leg inside its own side's, and is the widest such range
+    (their intersection)."""
+    mirror = lambda t: np.where(np.isin(np.arange(6), ROLL)[:, None], -t[:, ::-1], t)
+    sides = {
+        "L": (robot.JOINT_LIMITS_SEED_LEFT, robot.JOINT_LIMITS_URDF_V5_LEFT),
+        "R": (mirror(robot.JOINT_LIMITS_SEED_LEFT), robot.JOINT_LIMITS_URDF_V5_RIGHT),
+    }
+    for side, both in sides.items():
+        lim = model.jnt_range[[nm.joint_id(model, side + j) for j in robot.LEG_JOINTS]]
+        np.testing.assert_array_equal(lim, robot.joint_limits("left" if side == "L" else "right"))
+        for table in both:
+            assert np.all(lim[:, 0] >= table[:, 0]) and np.all(lim[:, 1] <= table[:, 1]), side
+        assert np.all(np.isclose(lim[:, 0], both[0][:, 0]) | np.isclose(lim[:, 0], both[1][:, 0]))
+        assert np.all(np.isclose(lim[:, 1], both[0][:, 1]) | np.isclose(lim[:, 1], both[1][:, 1]))
+        assert lim[2, 0] == pytest.approx(-1.53589)  # HipPitch: the V5 stops where Table 2 does not
+    # RAnklePitch: the V5 URDF's own range, not the left's (3.1 mrad less dorsiflexion)
+    r_ankle = model.jnt_range[nm.joint_id(model, "RAnklePitch")]
+    assert r_ankle[0] == pytest.approx(-1.1863) and r_ankle[1] <= 0.932006
 
 
-def test_right_roll_ranges_mirrored(model: mujoco.MjModel) -> None:
+def test_right_ranges_mirror_the_left_but_at_the_ankle_pitch(model: mujoco.MjModel) -> None:
     for i in range(6):
         lo = model.jnt_range[nm.joint_id(model, "L" + robot.LEG_JOINTS[i])]
         ro = model.jnt_range[nm.joint_id(model, "R" + robot.LEG_JOINTS[i])]
         expect = -lo[::-1] if i in ROLL else lo
-        np.testing.assert_allclose(ro, expect, atol=EXACT)
+        if robot.LEG_JOINTS[i] != "AnklePitch":
+            np.testing.assert_allclose(ro, expect, atol=EXACT)
 
 
 def test_world_axes_at_zero_pose(model: mujoco.MjModel) -> None:
