@@ -122,11 +122,19 @@ def _param_names():
 class Verdicts:
     """The walks verdict of a front's gaits, from verify.csv or simulated on demand."""
 
-    def __init__(self, front: Front, controller: str = "feedforward", backend: str = "native"):
+    def __init__(
+        self, front: Front, controller: str = "feedforward", backend: str = "native",
+        walks: np.ndarray | None = None,
+    ):  # fmt: skip
+        """walks: (n,) known verdicts (1, 0 or NaN for unknown); default: the folder's
+        verify.csv where it matches, else all unknown."""
         self.front, self.controller, self.backend = front, controller, backend
-        recorded = _recorded_verdicts(front, controller)
-        self.source = "verify.csv" if recorded is not None else "simulated"
-        self.walks = np.full(len(front.X), np.nan) if recorded is None else recorded
+        if walks is None:
+            walks = _recorded_verdicts(front, controller)
+            self.source = "simulated" if walks is None else "verify.csv"
+        else:
+            self.source = "given"
+        self.walks = np.full(len(front.X), np.nan) if walks is None else np.asarray(walks, float)
         self.metrics: dict[int, dict[str, float]] = {}
 
     def simulate(self, rows) -> None:
@@ -258,7 +266,7 @@ def export_gait(front: Front, row: int, why: str, verdicts: Verdicts) -> Path:
             },  # fmt: skip
         },
         "robustness": rob,
-        "gait_config": dataclasses.asdict(s.gait),
+        "gait_config": s.gait.to_dict(),
         "files": names,
     }
     io.atomic_write_json(folder / GAIT_FILE, rec)
@@ -330,7 +338,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(_summary(front, i, folder, verdicts))
             path = front.run_dir / GAITS_DIR / GAIT_TABLE_FILE
             cols = list(table[0])
-            io.write_csv(path, cols, ([r[c] for c in cols] for r in table))
+            blank = lambda v: "" if v is None else v  # an empty cell: no gait, no robustness
+            io.write_csv(path, cols, ([blank(r[c]) for c in cols] for r in table))
             n = sum(r["pareto_row"] is not None for r in table)
             print(f"wrote {path}: {n} of {len(table)} bands have a gait that walks")
             return 0

@@ -29,10 +29,7 @@ def _front(speeds, robustness=None, S=None) -> export.Front:
 
 
 def _verdicts(front, walks) -> export.Verdicts:
-    v = export.Verdicts.__new__(export.Verdicts)
-    v.front, v.controller, v.source, v.metrics = front, "feedforward", "given", {}
-    v.walks = np.asarray(walks, float)
-    return v
+    return export.Verdicts(front, walks=walks)  # known verdicts: nothing is simulated
 
 
 def test_each_selector_picks_its_gait():

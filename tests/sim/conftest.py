@@ -9,12 +9,12 @@ from naogait_jax.sim import metrics as sim_metrics
 
 # MJX (float32) against native MuJoCo (float64) on the same rollout: tolerances of the verdict's
 # metrics where neither fell. Measured on the samples of test_robustness.py and test_sim.py,
-# open and closed loop, with the rotors' inertia fed forward: at most 0.020 (one randomised
-# rollout that loses 8% of its speed), 0.020 (a gait that drags both feet: 16.4% against 14.4%
-# of the weight) and 0.16 mm; before that feed-forward 0.003, 0.0076 and 0.16 mm.
+# open and closed loop, with the rotors' inertia fed forward: at most 0.020 and 1.2 mm (one
+# randomised rollout that loses 8% of its speed), and 0.020 (a gait that drags both feet: 16.4%
+# against 14.4% of the weight); before that feed-forward 0.003, 0.16 mm and 0.0076.
 ATOL_SPEED_RATIO = 0.025
 ATOL_SWING_LOAD = 0.025
-ATOL_NET_SLIP = 0.5e-3  # [m per step]
+ATOL_NET_SLIP = 1.5e-3  # [m per step]
 
 
 def _verdicts_agree(a: sim_metrics.SimMetrics, b: sim_metrics.SimMetrics) -> None:

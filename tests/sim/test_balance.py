@@ -90,12 +90,13 @@ def fast_robust():
 
 @pytest.mark.slow
 def test_the_preview_gains_carry_a_fast_gait_over_a_forward_torso_com(fast_robust) -> None:
-    """The committed fast robust gait with the upper body's CoM 10 mm forward: with the thesis
+    """The committed fast robust gait with the upper body's CoM 15 mm forward: with the thesis
     path's gains the swing foot drags (swing load > 5%); with the preview family's it walks;
-    with the lean's sign reversed it fails again. On the nominal robot it walks with both."""
+    with the lean's sign reversed it fails again. On the nominal robot it walks with both.
+    (At 10 mm, since the rotors' inertia is fed forward, the thesis path's gains carry it too.)"""
     params, config = fast_robust
     kw = dict(steady_steps=4, backend="native", controller="feedforward+balance")
-    forward = sim.ModelError(torso_com=(0.010, 0.0, 0.0))
+    forward = sim.ModelError(torso_com=(0.015, 0.0, 0.0))
     pg = servo.PREVIEW_GAINS
     rev = pg._replace(lean_pitch=-pg.lean_pitch, lean_roll=-pg.lean_roll)
     run = lambda g, e=forward: sim.simulate(params, config, balance_gains=g, model_error=e, **kw)
