@@ -26,6 +26,7 @@ Writes benchmarks/results/<--name, default nsga2_<platform>>.json (part 3:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -39,7 +40,7 @@ import numpy as np  # noqa: E402
 from _timing import aot_compile, measure, print_environment, write_record, xla_cost  # noqa: E402
 
 from naogait_jax.optim.hypervolume import hypervolume_host  # noqa: E402
-from naogait_jax.optim.nsga2 import NSGA2Config, nsga2_init, nsga2_run  # noqa: E402
+from naogait_jax.optim.nsga2 import PYMOO_CONFIG, NSGA2Config, nsga2_init, nsga2_run  # noqa: E402
 from naogait_jax.optim.nsga2_steps import step as nsga2_step_fn  # noqa: E402
 from naogait_jax.optim.problems import get_problem  # noqa: E402
 
@@ -71,7 +72,7 @@ def _pymoo_run(name: str, n_var: int, pop: int, gens: int, seed: int):
 
 def compare_with_pymoo(name: str, pop: int, gens: int, repeat: int, pymoo_repeat: int, skip: bool):
     p = get_problem(name)
-    cfg = NSGA2Config()
+    cfg = PYMOO_CONFIG  # pymoo's operators: the same algorithm as the one it is timed against
     dt = jnp.result_type(float)
     lo, up, ref = (jnp.asarray(a, dt) for a in (p.lower, p.upper, p.ref_point))
 
@@ -137,7 +138,7 @@ def compare_with_pymoo(name: str, pop: int, gens: int, repeat: int, pymoo_repeat
 
 def time_per_generation(name: str, pop: int, gens: int, burn_in: int, repeat: int):
     p = get_problem(name)
-    cfg = NSGA2Config(hv_backend="none")
+    cfg = dataclasses.replace(PYMOO_CONFIG, hv_backend="none")  # the operators of its records
     dt = jnp.result_type(float)
     lo, up = jnp.asarray(p.lower, dt), jnp.asarray(p.upper, dt)
     key = jax.random.key(0)

@@ -4,7 +4,7 @@
 One of --row N, --speed V, --fastest, --most-robust or --table; writes RUN_DIR/gaits/row_N/
 (planned angles and servo commands, CSV and NAOqi JSON, and gait.json) and with --table
 RUN_DIR/gaits/gait_table.csv (see naogait_jax.app.export). Exit status 2 with a one-line
-message on bad arguments, an unusable folder or no gait that walks.
+message on bad arguments, an unusable folder or, for a selector, no gait that walks.
 """
 
 from __future__ import annotations

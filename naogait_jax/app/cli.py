@@ -177,10 +177,10 @@ def _remove_results(out: Path) -> None:
 
 
 def _check_verify_available() -> None:
-    from naogait_jax.sim.model import model_xml
+    from naogait_jax.sim.model import model_file
 
     try:
-        model_xml()
+        model_file()
     except FileNotFoundError as e:
         raise UsageError(f"--verify needs the MuJoCo model: {e}") from None
 

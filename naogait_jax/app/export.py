@@ -19,7 +19,8 @@ Each exported gait gets a folder RUN_DIR/gaits/row_N/ with the representative's 
 the prefix "gait" (gait_joints.csv, gait_naoqi.json: the planned angles; gait_commands.csv,
 gait_commands_naoqi.json: the servo commands, their gains and the balance loop's laws) and
 gait.json (parameters, objectives, verdict, robustness, why it was picked). Exit status 2 with
-a one-line message on bad arguments, an unusable folder or no gait that walks.
+a one-line message on bad arguments, an unusable folder or, for a selector, no gait that
+walks (--table leaves a band without one empty).
 """
 
 from __future__ import annotations
@@ -74,10 +75,13 @@ def read_front(run_dir: str | Path) -> Front:
     if not gaits or any(g.objectives is None for g in gaits):
         raise verify.ResultsError(f"{path}: no gaits with objectives")
     with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+        cells = [(r.get("robustness") or "").strip() for r in csv.DictReader(f)]
     rob = None
-    if rows and "robustness" in rows[0] and all(r["robustness"].strip() for r in rows):
-        rob = np.array([float(r["robustness"]) for r in rows])
+    if cells and all(cells):  # a whole robustness column (run_ga.py --robust or --robust-select)
+        try:
+            rob = np.array([float(c) for c in cells])
+        except ValueError as e:
+            raise verify.ResultsError(f"{path}: robustness column unreadable ({e})") from None
     cfg_path = run_dir / io.CONFIG_FILE
     try:
         raw = json.loads(cfg_path.read_text()) if cfg_path.is_file() else {}
@@ -90,7 +94,8 @@ def read_front(run_dir: str | Path) -> Front:
 
 def _recorded_verdicts(front: Front, controller: str) -> np.ndarray | None:
     """(n,) walks from the folder's verify.csv (NaN for rows it lacks), or None when verify.py
-    did not write it for these gaits with this controller and 10 steady steps."""
+    did not write it for these gaits with the simulation `Verdicts` runs: this controller, 10
+    steady steps, native MuJoCo, the zero-order hold and the model file's solver."""
     csv_path, json_path = front.run_dir / verify.VERIFY_CSV, front.run_dir / verify.VERIFY_JSON
     try:
         s = json.loads(json_path.read_text())["settings"]
@@ -98,18 +103,24 @@ def _recorded_verdicts(front: Front, controller: str) -> np.ndarray | None:
             rows = [r for r in csv.DictReader(f) if r.get("source", "").startswith("pareto")]
     except (OSError, json.JSONDecodeError, KeyError, TypeError):
         return None
-    if s.get("controller") != controller or s.get("steady_steps") != STEADY_STEPS:
+    if not isinstance(s, dict):
+        return None
+    same = {"controller": controller, "steady_steps": STEADY_STEPS, "backend": "native",
+            "interpolation": "hold"}  # fmt: skip
+    solver = ("timestep", "iterations", "ls_iterations", "tolerance")
+    if any(s.get(k) != v for k, v in same.items()) or any(s.get(k) is not None for k in solver):
         return None
     walks = np.full(len(front.X), np.nan)
     for r in rows:
         try:
             i = int(r["pareto_row"])
             x = np.array([float(r[f"{n}_{u}"]) for n, u in zip(*_param_names(), strict=True)])
-        except (KeyError, ValueError):
+            walked = float(r["walks"])
+        except (KeyError, TypeError, ValueError):
             return None
         if not (0 <= i < len(front.X) and np.allclose(x, front.X[i], rtol=1e-6, atol=1e-9)):
             return None  # written for another front
-        walks[i] = float(r["walks"])
+        walks[i] = walked
     return walks
 
 
@@ -210,14 +221,15 @@ def gait_table(front: Front, walks: np.ndarray, band: float = BAND) -> list[dict
     """One row per speed band [lo, lo + band) across the front's planned speeds: the walking
     gait a walk engine would play there (the most robust where robustness is known, then the
     least ZMP error S), or row None where no gait of the band walks. walks (n,) bool."""
-    v = front.speed
-    lo0 = math.floor(v.min() / band + 1e-9) * band
-    n_bands = max(1, math.ceil((v.max() - lo0) / band + 1e-9))
+    # Each gait's band index, computed once (a speed a hair under a band edge, 0.15 - 1e-11,
+    # counts as on it), so that every gait lies in exactly one band.
+    k_of = np.floor(front.speed / band + 1e-9).astype(int)
+    k0 = int(k_of.min())
     rob = front.robustness
     out = []
-    for k in range(n_bands):
-        lo, hi = lo0 + k * band, lo0 + (k + 1) * band
-        inside = np.flatnonzero((v >= lo - 1e-12) & (v < hi - 1e-12) & walks)
+    for k in range(k0, int(k_of.max()) + 1):
+        lo, hi = k * band, (k + 1) * band
+        inside = np.flatnonzero((k_of == k) & walks)
         row = None
         if len(inside):
             keys = (front.F[inside, 0],) if rob is None else (front.F[inside, 0], -rob[inside])
@@ -273,6 +285,15 @@ def export_gait(front: Front, row: int, why: str, verdicts: Verdicts) -> Path:
     return folder
 
 
+def _verdict_words(m: dict[str, float]) -> str:
+    """'walks at 0.130 m/s', 'does not walk (fell)' or 'does not walk (0.120 m/s)'."""
+    if m["walks"]:
+        return f"walks at {m['forward_speed']:.3f} m/s"
+    if m["fell"] or not math.isfinite(m["forward_speed"]):
+        return "does not walk (fell)"
+    return f"does not walk ({m['forward_speed']:.3f} m/s)"
+
+
 def _summary(front: Front, row: int, folder: Path, verdicts: Verdicts) -> str:
     x, m = front.X[row], verdicts.metrics[row]
     rob = "" if front.robustness is None else f", robustness {front.robustness[row]:.2f}"
@@ -281,8 +302,7 @@ def _summary(front: Front, row: int, folder: Path, verdicts: Verdicts) -> str:
         f"row {row}: T {x[0]:.3f} s, H {1e3 * x[1]:.1f} mm, Z1 {1e3 * x[2]:.1f} mm, "
         f"Z2 {1e3 * x[3]:.1f} mm, Y {1e3 * x[4]:.1f} mm, Y1 {1e3 * x[5]:.1f} mm; "
         f"S {S:.4f} m, E {E:.3f} J, F_v {F_v:.3f} s/m; plans {front.speed[row]:.3f} m/s, "
-        f"{'walks' if m['walks'] else 'does not walk'} at {m['forward_speed']:.3f} m/s"
-        f"{rob} -> {folder}"
+        f"{_verdict_words(m)}{rob} -> {folder}"
     )
 
 

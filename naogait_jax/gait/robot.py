@@ -145,7 +145,7 @@ the gear stages add a little more)."""
 JOINT_ARMATURE = GEAR_RATIO**2 * ROTOR_INERTIA
 """(6,) the rotor's inertia reflected through the gears [kg m^2] (0.018 at the roll joints, 0.0075
 at the pitch joints): the motor accelerates it on top of the links, so a motor gives tau +
-JOINT_ARMATURE q̈. It dominates the small links: in a fast swing it is a fifth of stall."""
+JOINT_ARMATURE q̈. It dominates the small links: in a fast swing it is up to a quarter of stall."""
 
 # --- masses [seed T1], centres of mass and inertias [URDF V4] ----------------------------------
 # Links of one leg in chain order; link i is moved by joint i. Table 1 lumps "thigh" = Hip + Thigh;

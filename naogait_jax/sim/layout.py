@@ -115,7 +115,10 @@ def sim_model(
     scales every position gain (for controller studies), and `model_error` perturbs the robot
     further (`ModelError`). Cached: equal arguments give the same object.
     """
-    spec = mujoco.MjSpec.from_string(nm.model_xml(path))
+    f = nm.model_file(path)  # None: no file, the model built in memory (an installed wheel)
+    spec = (
+        mujoco.MjSpec.from_string(nm.mjcf_text()) if f is None else mujoco.MjSpec.from_file(str(f))
+    )
     for j in robot.JOINTS:
         s = spec.add_sensor()
         s.name, s.type = f"tau_{j}", mujoco.mjtSensor.mjSENS_ACTUATORFRC

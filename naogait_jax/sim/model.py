@@ -40,29 +40,29 @@ DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[2] / "models" / "nao_lower
 
 def model_path() -> Path:
     """The model file to load: `$NAOGAIT_MODEL` if set, else the repo's models/nao_lower.xml
-    (which an installed wheel does not have: `model_xml` then builds the model)."""
+    (which an installed wheel does not have: `model_file` then says to build it in memory)."""
     override = os.environ.get(MODEL_ENV_VAR)
     return Path(override) if override else DEFAULT_MODEL_PATH
 
 
-def model_xml(path: str | os.PathLike[str] | None = None) -> str:
-    """The model's MJCF text: the file `path` (default `model_path()`), or, with neither a path
-    nor `$NAOGAIT_MODEL` and no source tree's models/nao_lower.xml (an installed wheel),
-    `mjcf_text()`, which builds the text that file holds (`make_model.py --check` keeps the
-    two equal) from `naogait_jax.gait.robot`.
+def model_file(path: str | os.PathLike[str] | None = None) -> Path | None:
+    """The model file to read: `path` (default `model_path()`), or None where there is none to
+    read and the model is built in memory from `mjcf_text()`: no path given, no
+    `$NAOGAIT_MODEL`, and no source tree's models/nao_lower.xml (an installed wheel). The built
+    text is the file's (`make_model.py --check` keeps the two equal).
 
     Raises:
       FileNotFoundError: with the path, if a given or `$NAOGAIT_MODEL` file does not exist.
     """
     p = Path(path) if path is not None else model_path()
     if path is None and p == DEFAULT_MODEL_PATH and not p.is_file():
-        return mjcf_text()
+        return None
     if not p.is_file():
         raise FileNotFoundError(
             f"NAO model file not found: {p} (generate it with `python scripts/make_model.py`, "
             f"or point ${MODEL_ENV_VAR} at an existing file)"
         )
-    return p.read_text()
+    return p
 
 
 # --- actuator and simulation constants (not robot geometry, so they live here) -------------------
@@ -368,12 +368,15 @@ def load_model(path: str | os.PathLike[str] | None = None) -> mujoco.MjModel:
 
     Args:
       path: model file; default `model_path()` (`$NAOGAIT_MODEL` or models/nao_lower.xml, or
-        on an installed wheel the same model built in memory: `model_xml`).
+        on an installed wheel the same model built in memory: `model_file`).
 
     Raises:
       FileNotFoundError: with the path, if the file does not exist.
     """
-    return mujoco.MjModel.from_xml_string(model_xml(path))
+    f = model_file(path)
+    if f is None:
+        return mujoco.MjModel.from_xml_string(mjcf_text())
+    return mujoco.MjModel.from_xml_path(str(f))
 
 
 # --- name lookups --------------------------------------------------------------------------------

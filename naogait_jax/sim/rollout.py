@@ -161,11 +161,11 @@ def simulate(
       config: the walk (default DEFAULT_CONFIG with `steady_steps` = 10 steady steps, i.e.
         n_steps = 11); see `sim_config`.
       controller: what the servos are commanded (`naogait_jax.sim.servo`): "feedforward" (default:
-        the planned angles plus the lag that makes the planned torques, q + (tau + b qd) / kp,
-        with the gains of the model file), "position" (the planned angles alone) or
-        "feedforward+balance" (the feed-forward plus torso-attitude feedback, joint tracking,
-        the lean's integral and an adaptive feed-forward scale at every tick:
-        `servo.feedback_step`).
+        the planned angles plus the lag that makes the planned torques,
+        q + (tau + J qdd + b qd) / kp, with the gains of the model file), "position" (the
+        planned angles alone) or "feedforward+balance" (the feed-forward plus torso-attitude
+        feedback, joint tracking, the lean's integral and an adaptive feed-forward scale at
+        every tick: `servo.feedback_step`).
       balance_gains: that feedback's `servo.BalanceGains` (default: the gait family's,
         `servo.family_gains(config)`).
       steady_steps: override the number of steady steps (n_steps = steady_steps + 1).

@@ -11,9 +11,9 @@ gives the planned torque:
 
 tau_plan being the planner's rigid-body inverse dynamics (`plan.walk_state`, the torques the
 objectives score), J the geared rotor's inertia (`robot.JOINT_ARMATURE`: the links' dynamics
-leave it out, and in a fast swing it is a fifth of stall) and qdot_plan, qddot_plan the planned
-joint velocity and acceleration. The HipYawPitch pair is one motor
-(the model ties the two joints and gives each half the motor's kp and damping), so both get one
+leave it out, and in a fast swing it is up to a quarter of stall) and qdot_plan, qddot_plan
+the planned joint velocity and acceleration. The HipYawPitch pair is one motor (the model ties
+the two joints and gives each half the motor's kp, damping and armature), so both get one
 command that delivers the pair's summed torque. docs/simulation.md derives and measures it.
 """
 

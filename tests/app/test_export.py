@@ -61,6 +61,54 @@ def test_gait_table_has_a_band_for_every_speed_of_the_front():
         assert r["pareto_row"] is None or speeds[r["pareto_row"]] in inside
 
 
+def test_a_speed_a_hair_under_a_band_edge_is_in_that_band():
+    f = _front([0.15 - 2e-11, 0.16, 0.19])
+    table = export.gait_table(f, np.ones(3, bool))
+    assert [r["pareto_row"] for r in table] == [0, 2] and table[0]["speed_lo_mps"] == 0.15
+
+
+def _verify_files(folder: Path, X: np.ndarray, settings: dict, walks) -> None:
+    """verify.csv and verify.json as verify.py writes them (the columns export reads)."""
+    cols = ["label", "source", "pareto_row", "T_s", "H_m", "Z1_m", "Z2_m", "Y_m", "Y1_m", "walks"]
+    rows = [["best", "best_gait.json", 0, *X[0], 1]]
+    rows += [
+        [f"pareto_{i}", "pareto", i, *x, w] for i, (x, w) in enumerate(zip(X, walks, strict=True))
+    ]
+    io.write_csv(folder / "verify.csv", cols, rows)
+    io.atomic_write_json(folder / "verify.json", {"settings": settings})
+
+
+def test_verdicts_come_from_verify_csv_only_for_the_same_simulation(tmp_path):
+    f = _front([0.10, 0.20, 0.30])
+    f.run_dir = tmp_path
+    same = {"backend": "native", "steady_steps": 10, "interpolation": "hold",
+            "controller": "feedforward"}  # fmt: skip
+    _verify_files(tmp_path, f.X, same, [1, 0, 1])
+    v = export.Verdicts(f)
+    assert v.source == "verify.csv" and v.walks.tolist() == [1.0, 0.0, 1.0]
+    assert export.Verdicts(f, "feedforward+balance").source == "simulated"  # another controller
+    for other in ({"steady_steps": 4}, {"backend": "mjx"}, {"timestep": 0.001}):
+        _verify_files(tmp_path, f.X, {**same, **other}, [1, 0, 1])
+        assert export.Verdicts(f).source == "simulated", other
+    moved = f.X.copy()
+    moved[1, 1] += 1e-3  # written for another front
+    _verify_files(tmp_path, moved, same, [1, 0, 1])
+    assert export.Verdicts(f).source == "simulated"
+
+
+def test_unreadable_files_are_one_line_and_exit_2(tmp_path, capsys):
+    f = _front([0.10, 0.20])
+    cols = ["T_s", "H_m", "Z1_m", "Z2_m", "Y_m", "Y1_m", "S_m", "E_J", "F_v_s_per_m", "robustness"]
+    rows = [[*x, *F, r] for x, F, r in zip(f.X, f.F, ("1", "n/a"), strict=True)]
+    text = io.csv_text(cols, rows)
+    (tmp_path / io.PARETO_FILE).write_text(text)
+    assert export.main([str(tmp_path), "--fastest"]) == 2
+    assert "robustness" in capsys.readouterr().err
+    short = text.replace(",n/a\n", "\n").replace(",1\n", "\n", 1)  # rows without the cell
+    (tmp_path / io.PARETO_FILE).write_text(short)
+    assert export.read_front(tmp_path).robustness is None  # no whole column: not known
+
+
 def test_bad_input_is_one_line_and_exit_2(tmp_path):
     for args in ([str(tmp_path / "absent"), "--fastest"], [str(tmp_path), "--speed", "-1"],
                  [str(tmp_path)], [str(tmp_path), "--row", "1", "--fastest"]):  # fmt: skip
@@ -117,4 +165,7 @@ def test_fastest_export_replays_in_the_simulator_and_walks(front_folder):
         table = list(csv.DictReader(f))
     assert float(table[0]["speed_lo_mps"]) <= front.speed.min()
     assert float(table[-1]["speed_hi_mps"]) > front.speed.max()
-    assert all(r["pareto_row"] for r in table if r["folder"])
+    for r in table:  # the front sample walks: every band that holds a gait has one, exported
+        lo, hi = float(r["speed_lo_mps"]), float(r["speed_hi_mps"])
+        if np.any((front.speed >= lo) & (front.speed < hi)):
+            assert (front_folder / export.GAITS_DIR / r["folder"] / export.GAIT_FILE).is_file(), r

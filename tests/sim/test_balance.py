@@ -125,9 +125,9 @@ def test_mjx_lean_and_stiff_tracking_agree_with_native(fast_robust, verdicts_agr
 
 @pytest.mark.slow
 def test_the_rotors_inertia_fed_forward_takes_up_the_swings_lag(fast_robust, monkeypatch):
-    """The committed fast gait's swing accelerates the geared rotors by a fifth of stall torque:
-    fed forward (`servo.commands`' J q̈), the joints follow their plan much closer than with the
-    links' load alone, open loop and with the balance loop."""
+    """The committed fast gait's swing accelerates the geared rotors with up to a quarter of
+    stall torque: fed forward (`servo.commands`' J q̈), the joints follow their plan much
+    closer than with the links' load alone, open loop and with the balance loop."""
     params, config = fast_robust
     kw = dict(steady_steps=2, backend="native")
     ctrls = ("feedforward", "feedforward+balance")

@@ -595,3 +595,26 @@ def test_tracking_and_adaptation_take_up_a_softer_servos_lag(front_sample) -> No
     assert np.all(rmse["on"] < 0.9 * rmse["no adaptation"]), rmse
     assert np.all(rmse["tracking reversed"] > rmse["neither"]), rmse
     assert np.all(rmse["adaptation reversed"] > rmse["neither"]), rmse
+
+
+def test_feedforward_commands_give_the_load_the_rotor_and_the_back_emf() -> None:
+    """At the planned motion a servo commanded `servo.commands` gives kp (q_cmd - q) = tau +
+    J qdd + b qd, each joint with the model file's gains and armature; the HipYawPitch pair
+    (one motor) the pair's sum through one command."""
+    from naogait_jax.sim import servo
+
+    m = nm.load_model()
+    dofs = [m.jnt_dofadr[nm.joint_id(m, j)] for j in sim.robot.JOINTS]
+    kp, b = servo.servo_gains()
+    J = m.dof_armature[dofs]
+    np.testing.assert_allclose(servo.rotor_inertia(), J, rtol=1e-12)  # what the model carries
+    rng = np.random.default_rng(0)
+    q, qd, qdd, tau = (rng.normal(size=(5, 12)) * s for s in (0.3, 2.0, 40.0, 3.0))
+    q[:, 6] = q[:, 0]  # the plan keeps the pair's angles equal
+    cmd = servo.commands(q, qd, qdd, tau)
+    need = tau + J * qdd + b * qd
+    rest = [k for k in range(12) if k not in servo.HIP_YAW_PITCH]
+    np.testing.assert_allclose((kp * (cmd - q))[:, rest], need[:, rest], rtol=1e-12, atol=1e-12)
+    i, j = servo.HIP_YAW_PITCH
+    pair = kp[i] * (cmd[:, i] - q[:, i]) + kp[j] * (cmd[:, j] - q[:, j])
+    np.testing.assert_allclose(pair, need[:, i] + need[:, j], rtol=1e-12, atol=1e-12)
