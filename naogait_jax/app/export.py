@@ -100,7 +100,7 @@ def _recorded_verdicts(front: Front, controller: str) -> np.ndarray | None:
     try:
         s = json.loads(json_path.read_text())["settings"]
         with open(csv_path, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if r.get("source", "").startswith("pareto")]
+            rows = [r for r in csv.DictReader(f) if (r.get("source") or "").startswith("pareto")]
     except (OSError, json.JSONDecodeError, KeyError, TypeError):
         return None
     if not isinstance(s, dict):
