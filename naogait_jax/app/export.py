@@ -38,6 +38,7 @@ import numpy as np
 
 from naogait_jax.app import io, verify
 from naogait_jax.app.settings import RunSettings, UsageError, settings_from_dict
+from naogait_jax.gait.params import PARAM_NAMES, PARAM_UNITS
 
 GAITS_DIR = "gaits"
 GAIT_TABLE_FILE = "gait_table.csv"
@@ -114,7 +115,9 @@ def _recorded_verdicts(front: Front, controller: str) -> np.ndarray | None:
     for r in rows:
         try:
             i = int(r["pareto_row"])
-            x = np.array([float(r[f"{n}_{u}"]) for n, u in zip(*_param_names(), strict=True)])
+            x = np.array(
+                [float(r[f"{n}_{u}"]) for n, u in zip(PARAM_NAMES, PARAM_UNITS, strict=True)]
+            )
             walked = float(r["walks"])
         except (KeyError, TypeError, ValueError):
             return None
@@ -122,12 +125,6 @@ def _recorded_verdicts(front: Front, controller: str) -> np.ndarray | None:
             return None  # written for another front
         walks[i] = walked
     return walks
-
-
-def _param_names():
-    from naogait_jax.gait.params import PARAM_NAMES, PARAM_UNITS
-
-    return PARAM_NAMES, PARAM_UNITS
 
 
 class Verdicts:
@@ -220,7 +217,8 @@ def pick(front: Front, verdicts: Verdicts, how: str, value: float | None = None)
 def gait_table(front: Front, walks: np.ndarray, band: float = BAND) -> list[dict[str, Any]]:
     """One row per speed band [lo, lo + band) across the front's planned speeds: the walking
     gait a walk engine would play there (the most robust where robustness is known, then the
-    least ZMP error S), or row None where no gait of the band walks. walks (n,) bool."""
+    least ZMP error S), or row None where no gait of the band walks, with its planned speed
+    and robustness (None where unknown). walks (n,) bool."""
     # Each gait's band index, computed once (a speed a hair under a band edge, 0.15 - 1e-11,
     # counts as on it), so that every gait lies in exactly one band.
     k_of = np.floor(front.speed / band + 1e-9).astype(int)
@@ -234,8 +232,33 @@ def gait_table(front: Front, walks: np.ndarray, band: float = BAND) -> list[dict
         if len(inside):
             keys = (front.F[inside, 0],) if rob is None else (front.F[inside, 0], -rob[inside])
             row = int(inside[np.lexsort(keys)[0]])
-        out.append({"speed_lo_mps": round(lo, 6), "speed_hi_mps": round(hi, 6), "pareto_row": row})
+        out.append({
+            "speed_lo_mps": round(lo, 6), "speed_hi_mps": round(hi, 6), "pareto_row": row,
+            "planned_speed_mps": None if row is None else float(front.speed[row]),
+            "robustness": None if row is None or rob is None else float(rob[row]),
+        })  # fmt: skip
     return out
+
+
+def write_gait_table(front: Front, verdicts: Verdicts) -> Path:
+    """Export the gait of every band of `gait_table` and write RUN_DIR/gaits/gait_table.csv
+    (with each band's folder; empty cells where a band has no gait); returns its path."""
+    table = gait_table(front, verdicts.all())
+    rows = [r["pareto_row"] for r in table if r["pareto_row"] is not None]
+    verdicts.simulate(rows)  # their metrics for gait.json, in one batch
+    for r in table:
+        i, r["folder"] = r["pareto_row"], ""
+        if i is not None:
+            band = f"{r['speed_lo_mps']:g}-{r['speed_hi_mps']:g} m/s"
+            folder = export_gait(front, i, f"gait table, band {band}", verdicts)
+            r["folder"] = str(folder.relative_to(front.run_dir / GAITS_DIR))
+            print(_summary(front, i, folder, verdicts))
+    path = front.run_dir / GAITS_DIR / GAIT_TABLE_FILE
+    cols = list(table[0])
+    blank = lambda v: "" if v is None else v
+    io.write_csv(path, cols, ([blank(r[c]) for c in cols] for r in table))
+    print(f"wrote {path}: {len(rows)} of {len(table)} bands have a gait that walks")
+    return path
 
 
 def export_gait(front: Front, row: int, why: str, verdicts: Verdicts) -> Path:
@@ -342,32 +365,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.most_robust and front.robustness is None:
             front.robustness = measure_robustness(front, args.rollouts)
         if args.table:
-            table = gait_table(front, verdicts.all())
-            verdicts.simulate([r["pareto_row"] for r in table if r["pareto_row"] is not None])
-            for r in table:
-                i = r["pareto_row"]
-                r["planned_speed_mps"] = None if i is None else float(front.speed[i])
-                r["robustness"] = None if i is None or front.robustness is None else float(
-                    front.robustness[i]
-                )  # fmt: skip
-                r["folder"] = ""
-                if i is not None:
-                    band = f"{r['speed_lo_mps']:g}-{r['speed_hi_mps']:g} m/s"
-                    folder = export_gait(front, i, f"gait table, band {band}", verdicts)
-                    r["folder"] = str(folder.relative_to(front.run_dir / GAITS_DIR))
-                    print(_summary(front, i, folder, verdicts))
-            path = front.run_dir / GAITS_DIR / GAIT_TABLE_FILE
-            cols = list(table[0])
-            blank = lambda v: "" if v is None else v  # an empty cell: no gait, no robustness
-            io.write_csv(path, cols, ([blank(r[c]) for c in cols] for r in table))
-            n = sum(r["pareto_row"] is not None for r in table)
-            print(f"wrote {path}: {n} of {len(table)} bands have a gait that walks")
+            write_gait_table(front, verdicts)
             return 0
-        how, value = next(
-            (h, v) for h, v in (("row", args.row), ("speed", args.speed),
-                                ("fastest", args.fastest or None),
-                                ("most-robust", args.most_robust or None)) if v is not None
-        )  # fmt: skip
+        if args.row is not None:
+            how, value = "row", args.row
+        elif args.speed is not None:
+            how, value = "speed", args.speed
+        else:
+            how, value = ("fastest" if args.fastest else "most-robust"), None
         row, why = pick(front, verdicts, how, value)
         folder = export_gait(front, row, why, verdicts)
         print(_summary(front, row, folder, verdicts))
